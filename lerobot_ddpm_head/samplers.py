@@ -1,0 +1,176 @@
+"""Samplers: plain functions of (denoiser, schedule, x_T). Adding a sampler adds one step function.
+
+A denoiser here is any callable ``denoise(x_t, t) -> model_output`` where ``t`` holds *training*
+timesteps (B,) and the output is of the schedule's prediction type. Conditioning, guidance and EMA are the
+caller's business: they are folded into the callable (see ``modeling_ddpm_head.DdpmHeadModel``).
+
+Both samplers walk a :class:`~lerobot_ddpm_head.schedule.NoiseSchedule` from its last step index to 0.
+Fewer steps means a respaced schedule (``schedule.for_inference(n, spacing)``): the loop is the same.
+Inside one step, with i the step index, ᾱ = ᾱ_i, ᾱ' = ᾱ_{i-1} (1 for i = 0):
+
+    DDPM (Ho et al. 2020, eq. 11 with x_0 from the model, then eq. 7):
+        x_{i-1} = coef_x0 · x̂_0 + coef_xt · x_i + σ_i z,   σ_i² = β_i ("beta") or β̃_i ("posterior")
+    DDIM (Song et al. 2021, eq. 12):
+        x_{i-1} = sqrt(ᾱ') x̂_0 + sqrt(1 - ᾱ' - σ_i²) ε̂ + σ_i z,
+        σ_i = η · sqrt((1 - ᾱ') / (1 - ᾱ)) · sqrt(1 - ᾱ / ᾱ')                              (eq. 16)
+
+No noise is added at the last step (i = 0). With ``clip_sample`` the predicted x̂_0 is clamped to
+[-clip_sample_range, clip_sample_range] before it is used; ε̂ is the model's (as in diffusers).
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Callable
+from typing import Protocol
+
+import torch
+from torch import Tensor
+
+from lerobot_ddpm_head.schedule import NoiseSchedule, PredictionType, _extract
+
+Denoiser = Callable[[Tensor, Tensor], Tensor]
+
+
+class DdpmVariance(enum.Enum):
+    """The variance σ_i² of a DDPM step; Ho et al. found both to work about equally (§3.2)."""
+
+    BETA = "beta"  # σ² = β_t: optimal for x_0 ~ N(0, I); diffusers' "fixed_large"
+    POSTERIOR = "posterior"  # σ² = β̃_t: optimal for a deterministic x_0; diffusers' "fixed_small"
+
+    @classmethod
+    def parse(cls, name: str) -> DdpmVariance:
+        try:
+            return cls(name)
+        except ValueError:
+            valid = ", ".join(repr(m.value) for m in cls)
+            raise ValueError(f"ddpm_variance={name!r} is not a known DDPM variance; use one of {valid}.") from None
+
+
+class StepFn(Protocol):
+    def __call__(
+        self, schedule: NoiseSchedule, i: int, x_t: Tensor, model_output: Tensor, noise: Tensor | None
+    ) -> Tensor: ...
+
+
+def _predict(
+    schedule: NoiseSchedule,
+    i: int,
+    x_t: Tensor,
+    model_output: Tensor,
+    prediction_type: PredictionType,
+    clip_sample_range: float | None,
+) -> tuple[Tensor, Tensor, Tensor]:
+    """(index tensor, x̂_0, ε̂) at step i, x̂_0 clamped when a clip range is given."""
+    idx = torch.full((x_t.shape[0],), i, dtype=torch.long, device=x_t.device)
+    pred_x0, pred_eps = schedule.split(model_output, x_t, idx, prediction_type)
+    if clip_sample_range is not None:
+        pred_x0 = pred_x0.clamp(-clip_sample_range, clip_sample_range)
+    return idx, pred_x0, pred_eps
+
+
+def ddpm_step(
+    schedule: NoiseSchedule,
+    i: int,
+    x_t: Tensor,
+    model_output: Tensor,
+    noise: Tensor | None,
+    *,
+    prediction_type: PredictionType = PredictionType.EPSILON,
+    variance: DdpmVariance = DdpmVariance.POSTERIOR,
+    clip_sample_range: float | None = None,
+) -> Tensor:
+    """One ancestral step x_i -> x_{i-1}, a draw from p_θ(x_{i-1} | x_i) = q(x_{i-1} | x_i, x̂_0)."""
+    idx, pred_x0, _ = _predict(schedule, i, x_t, model_output, prediction_type, clip_sample_range)
+    mean = _extract(schedule.posterior_coef_x0, idx, x_t.ndim) * pred_x0 + _extract(
+        schedule.posterior_coef_xt, idx, x_t.ndim
+    ) * x_t
+    if i == 0 or noise is None:
+        return mean
+    var = schedule.betas[i] if variance is DdpmVariance.BETA else schedule.posterior_variance[i].clamp(min=1e-20)
+    return mean + var.sqrt() * noise
+
+
+def ddim_step(
+    schedule: NoiseSchedule,
+    i: int,
+    x_t: Tensor,
+    model_output: Tensor,
+    noise: Tensor | None,
+    *,
+    prediction_type: PredictionType = PredictionType.EPSILON,
+    eta: float = 0.0,
+    clip_sample_range: float | None = None,
+) -> Tensor:
+    """One DDIM step x_i -> x_{i-1} (Song et al. eq. 12). η = 0: deterministic; η = 1: DDPM's β̃ variance."""
+    _, pred_x0, pred_eps = _predict(schedule, i, x_t, model_output, prediction_type, clip_sample_range)
+    ab, ab_prev = schedule.alphas_cumprod[i], schedule.alphas_cumprod_prev[i]
+    sigma2 = (eta**2) * (1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev)
+    x_prev = ab_prev.sqrt() * pred_x0 + (1 - ab_prev - sigma2).clamp(min=0).sqrt() * pred_eps
+    if eta > 0 and noise is not None and i > 0:
+        x_prev = x_prev + sigma2.sqrt() * noise
+    return x_prev
+
+
+def sample(
+    denoise: Denoiser,
+    schedule: NoiseSchedule,
+    x_T: Tensor,
+    step: StepFn,
+    *,
+    generator: torch.Generator | None = None,
+    stochastic: bool = True,
+) -> Tensor:
+    """Run `step` from the schedule's noisiest step down to 0, calling the denoiser once per step.
+
+    x_T: (B, ...) pure noise. Returns x_0 of the same shape. `stochastic=False` skips drawing z
+    (DDIM with η = 0 needs none).
+    """
+    x = x_T
+    batch = x.shape[0]
+    for i in range(len(schedule) - 1, -1, -1):
+        t = schedule.timesteps[i].expand(batch)
+        model_output = denoise(x, t)
+        noise = None
+        if stochastic and i > 0:
+            noise = torch.randn(x.shape, generator=generator, device=x.device, dtype=x.dtype)
+        x = step(schedule, i, x, model_output, noise)
+    return x
+
+
+def ddpm_sample(
+    denoise: Denoiser,
+    schedule: NoiseSchedule,
+    x_T: Tensor,
+    *,
+    prediction_type: PredictionType = PredictionType.EPSILON,
+    variance: DdpmVariance = DdpmVariance.POSTERIOR,
+    clip_sample_range: float | None = None,
+    generator: torch.Generator | None = None,
+) -> Tensor:
+    """Ancestral DDPM sampling over every step of `schedule` (respace it for fewer steps)."""
+
+    def step(s: NoiseSchedule, i: int, x: Tensor, out: Tensor, z: Tensor | None) -> Tensor:
+        return ddpm_step(
+            s, i, x, out, z, prediction_type=prediction_type, variance=variance, clip_sample_range=clip_sample_range
+        )
+
+    return sample(denoise, schedule, x_T, step, generator=generator, stochastic=True)
+
+
+def ddim_sample(
+    denoise: Denoiser,
+    schedule: NoiseSchedule,
+    x_T: Tensor,
+    *,
+    prediction_type: PredictionType = PredictionType.EPSILON,
+    eta: float = 0.0,
+    clip_sample_range: float | None = None,
+    generator: torch.Generator | None = None,
+) -> Tensor:
+    """DDIM sampling over every step of `schedule`; deterministic given x_T when η = 0."""
+
+    def step(s: NoiseSchedule, i: int, x: Tensor, out: Tensor, z: Tensor | None) -> Tensor:
+        return ddim_step(s, i, x, out, z, prediction_type=prediction_type, eta=eta, clip_sample_range=clip_sample_range)
+
+    return sample(denoise, schedule, x_T, step, generator=generator, stochastic=eta > 0)

@@ -1,0 +1,257 @@
+"""Noise schedules and the forward process q(x_t | x_0). Knows nothing about networks.
+
+Notation follows Ho et al. (2020), "DDPM", and Nichol & Dhariwal (2021), "Improved DDPM":
+
+    q(x_t | x_{t-1}) = N(x_t; sqrt(1 - beta_t) x_{t-1}, beta_t I)                      (DDPM eq. 2)
+    alpha_t = 1 - beta_t,   alphas_cumprod[t] = prod_{s<=t} alpha_s   (written ᾱ_t)
+    q(x_t | x_0)     = N(x_t; sqrt(ᾱ_t) x_0, (1 - ᾱ_t) I)                               (DDPM eq. 4)
+
+Indices are 0-based like LeRobot's and diffusers': t = 0 is the first noising step, t = T - 1 the last.
+
+A :class:`NoiseSchedule` is a sequence of ᾱ values. The training schedule has T of them; "sample with
+fewer steps" is the same object :meth:`respaced <NoiseSchedule.respace>` to a subset of timesteps
+(improved-diffusion's trick): ᾱ is kept at the kept steps and the betas are recomputed so that the
+chain through the kept steps has the same marginals. Samplers never know whether they run on a full or
+a respaced schedule.
+
+Everything is built in float64 and stored as float32.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+
+import torch
+from torch import Tensor, nn
+
+
+class BetaSchedule(enum.Enum):
+    """How beta_t grows with t. Values are the names used by LeRobot's `diffusion` config (and diffusers)."""
+
+    LINEAR = "linear"
+    SCALED_LINEAR = "scaled_linear"
+    # Nichol & Dhariwal (2021) eq. 17: ᾱ_t = f(t)/f(0), f(t) = cos^2(((t/T) + s) / (1 + s) · π/2).
+    SQUAREDCOS_CAP_V2 = "squaredcos_cap_v2"
+    SIGMOID = "sigmoid"
+
+    @classmethod
+    def parse(cls, name: str) -> BetaSchedule:
+        aliases = {"cosine": cls.SQUAREDCOS_CAP_V2}
+        if name in aliases:
+            return aliases[name]
+        try:
+            return cls(name)
+        except ValueError:
+            valid = ", ".join(repr(m.value) for m in cls) + ", 'cosine'"
+            raise ValueError(f"beta_schedule={name!r} is not a known noise schedule; use one of {valid}.") from None
+
+
+class PredictionType(enum.Enum):
+    """What the denoiser is trained to output."""
+
+    EPSILON = "epsilon"  # the added noise ε (Ho et al.)
+    SAMPLE = "sample"  # the clean sample x_0
+    V_PREDICTION = "v_prediction"  # v = sqrt(ᾱ) ε - sqrt(1 - ᾱ) x_0 (Salimans & Ho, 2022)
+
+    @classmethod
+    def parse(cls, name: str) -> PredictionType:
+        try:
+            return cls(name)
+        except ValueError:
+            valid = ", ".join(repr(m.value) for m in cls)
+            raise ValueError(f"prediction_type={name!r} is not a known prediction target; use one of {valid}.") from None
+
+
+class TimestepSpacing(enum.Enum):
+    """Which of the T training timesteps a sampler with n < T steps visits (diffusers' names)."""
+
+    LEADING = "leading"  # 0, T//n, 2·T//n, ...            (DDIM paper; diffusers' default)
+    TRAILING = "trailing"  # ..., T - 1 - T/n, T - 1        (always ends at the noisiest step)
+    LINSPACE = "linspace"  # round(linspace(0, T - 1, n))
+
+    @classmethod
+    def parse(cls, name: str) -> TimestepSpacing:
+        try:
+            return cls(name)
+        except ValueError:
+            valid = ", ".join(repr(m.value) for m in cls)
+            raise ValueError(f"timestep_spacing={name!r} is not a known spacing; use one of {valid}.") from None
+
+
+def make_betas(
+    schedule: BetaSchedule, num_train_timesteps: int, beta_start: float = 1e-4, beta_end: float = 2e-2
+) -> Tensor:
+    """beta_1..beta_T as a float64 tensor of shape (T,). `beta_start`/`beta_end` are ignored by the cosine schedule."""
+    T = num_train_timesteps
+    if schedule is BetaSchedule.LINEAR:
+        return torch.linspace(beta_start, beta_end, T, dtype=torch.float64)
+    if schedule is BetaSchedule.SCALED_LINEAR:
+        return torch.linspace(beta_start**0.5, beta_end**0.5, T, dtype=torch.float64) ** 2
+    if schedule is BetaSchedule.SIGMOID:
+        return torch.sigmoid(torch.linspace(-6, 6, T, dtype=torch.float64)) * (beta_end - beta_start) + beta_start
+    if schedule is BetaSchedule.SQUAREDCOS_CAP_V2:
+        # beta_t = 1 - ᾱ(t+1)/ᾱ(t), capped at 0.999 to avoid a singularity at t = T (Nichol & Dhariwal §3.2).
+        s = 0.008
+        steps = torch.arange(T + 1, dtype=torch.float64) / T
+        f = torch.cos((steps + s) / (1 + s) * math.pi / 2) ** 2
+        return torch.clamp(1 - f[1:] / f[:-1], max=0.999)
+    raise AssertionError(schedule)
+
+
+def spaced_timesteps(num_train_timesteps: int, num_inference_steps: int, spacing: TimestepSpacing) -> Tensor:
+    """The increasing training timesteps (long, shape (n,)) that a sampler with n steps visits."""
+    T, n = num_train_timesteps, num_inference_steps
+    if not 1 <= n <= T:
+        raise ValueError(f"num_inference_steps={n} must be between 1 and num_train_timesteps={T}.")
+    if spacing is TimestepSpacing.LEADING:
+        t = torch.arange(n, dtype=torch.float64) * (T // n)
+    elif spacing is TimestepSpacing.TRAILING:
+        t = torch.round(torch.arange(T, 0, -T / n, dtype=torch.float64)).flip(0) - 1
+    elif spacing is TimestepSpacing.LINSPACE:
+        t = torch.round(torch.linspace(0, T - 1, n, dtype=torch.float64))
+    else:  # pragma: no cover
+        raise AssertionError(spacing)
+    t = t.long()
+    if len(torch.unique(t)) != n:  # pragma: no cover - cannot happen for 1 <= n <= T
+        raise ValueError(f"{spacing.value!r} spacing gives repeated timesteps for n={n}, T={T}.")
+    return t
+
+
+def _extract(a: Tensor, i: Tensor, ndim: int) -> Tensor:
+    """a[i] reshaped to (B, 1, ..., 1) so it broadcasts against a tensor with `ndim` dimensions."""
+    return a[i].reshape(-1, *([1] * (ndim - 1)))
+
+
+class NoiseSchedule(nn.Module):
+    """A fixed sequence of noise levels ᾱ_0 > ᾱ_1 > ... > ᾱ_{n-1} and the quantities derived from it.
+
+    Step index i runs over the schedule's n steps; ``timesteps[i]`` is the training timestep (0..T-1) that
+    step i stands for, which is what the denoiser is conditioned on. For the training schedule
+    ``timesteps[i] == i``. All tensors are non-persistent buffers: they move with ``.to(device)`` but are
+    never saved, since they are a pure function of the config.
+    """
+
+    def __init__(self, alphas_cumprod: Tensor, timesteps: Tensor | None = None):
+        super().__init__()
+        ab = alphas_cumprod.to(torch.float64)
+        if ab.ndim != 1 or len(ab) == 0:
+            raise ValueError(f"alphas_cumprod must be a non-empty 1-d tensor, got shape {tuple(ab.shape)}.")
+        if not bool(((ab > 0) & (ab <= 1)).all()) or not bool((ab[1:] < ab[:-1]).all()):
+            raise ValueError("alphas_cumprod must be strictly decreasing inside (0, 1].")
+        if timesteps is None:
+            timesteps = torch.arange(len(ab))
+        ab_prev = torch.cat([torch.ones(1, dtype=torch.float64), ab[:-1]])  # ᾱ_{-1} := 1
+        betas = 1 - ab / ab_prev  # exact for the training schedule; the respaced betas otherwise
+        # Posterior q(x_{i-1} | x_i, x_0) = N(coef_x0 x_0 + coef_xt x_i, β̃_i I)          (DDPM eqs. 6-7)
+        posterior_variance = betas * (1 - ab_prev) / (1 - ab)
+
+        f32 = {
+            "alphas_cumprod": ab,
+            "alphas_cumprod_prev": ab_prev,
+            "betas": betas,
+            "alphas": 1 - betas,
+            "sqrt_alphas_cumprod": ab.sqrt(),
+            "sqrt_one_minus_alphas_cumprod": (1 - ab).sqrt(),
+            "posterior_variance": posterior_variance,
+            "posterior_coef_x0": betas * ab_prev.sqrt() / (1 - ab),
+            "posterior_coef_xt": (1 - ab_prev) * (1 - betas).sqrt() / (1 - ab),
+        }
+        for name, value in f32.items():
+            self.register_buffer(name, value.to(torch.float32), persistent=False)
+        self.register_buffer("timesteps", timesteps.to(torch.long), persistent=False)
+        # float64 copy of ᾱ, kept so that respacing a respaced schedule loses no precision.
+        self._alphas_cumprod64 = ab.cpu()
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_betas(cls, betas: Tensor) -> NoiseSchedule:
+        return cls(torch.cumprod(1 - betas.to(torch.float64), dim=0))
+
+    @classmethod
+    def make(
+        cls,
+        beta_schedule: BetaSchedule | str,
+        num_train_timesteps: int,
+        beta_start: float = 1e-4,
+        beta_end: float = 2e-2,
+    ) -> NoiseSchedule:
+        if isinstance(beta_schedule, str):
+            beta_schedule = BetaSchedule.parse(beta_schedule)
+        return cls.from_betas(make_betas(beta_schedule, num_train_timesteps, beta_start, beta_end))
+
+    def respace(self, keep: Tensor) -> NoiseSchedule:
+        """The schedule restricted to the step indices `keep` (increasing).
+
+        ᾱ at the kept steps is unchanged, so q(x_t | x_0) is the same there; the betas become
+        beta'_k = 1 - ᾱ_{keep[k]} / ᾱ_{keep[k-1]} (Nichol & Dhariwal, appendix). Respacing composes.
+        """
+        keep = torch.as_tensor(keep, dtype=torch.long).cpu()
+        if keep.ndim != 1 or len(keep) == 0 or not bool((keep[1:] > keep[:-1]).all()):
+            raise ValueError("respace() needs a non-empty increasing 1-d tensor of step indices.")
+        if int(keep[0]) < 0 or int(keep[-1]) >= len(self):
+            raise ValueError(f"respace() indices must lie in [0, {len(self) - 1}], got {keep.tolist()}.")
+        out = NoiseSchedule(self._alphas_cumprod64[keep], self.timesteps.cpu()[keep])
+        return out.to(self.alphas_cumprod.device)
+
+    def for_inference(self, num_inference_steps: int, spacing: TimestepSpacing | str) -> NoiseSchedule:
+        """The respaced schedule that a sampler with `num_inference_steps` steps walks down."""
+        if isinstance(spacing, str):
+            spacing = TimestepSpacing.parse(spacing)
+        if num_inference_steps == len(self):
+            return self
+        return self.respace(spaced_timesteps(len(self), num_inference_steps, spacing))
+
+    def __len__(self) -> int:
+        return len(self._alphas_cumprod64)
+
+    # ------------------------------------------------------------------ q(x_t | x_0)
+    def q_sample(self, x0: Tensor, i: Tensor, eps: Tensor) -> Tensor:
+        """x_t = sqrt(ᾱ_t) x_0 + sqrt(1 - ᾱ_t) ε: a draw from q(x_t | x_0) in one shot (DDPM eq. 4).
+
+        x0, eps: (B, ...); i: (B,) step indices.
+        """
+        return _extract(self.sqrt_alphas_cumprod, i, x0.ndim) * x0 + _extract(
+            self.sqrt_one_minus_alphas_cumprod, i, x0.ndim
+        ) * eps
+
+    # ------------------------------------------------------------------ conversions between targets
+    def training_target(self, x0: Tensor, eps: Tensor, i: Tensor, prediction_type: PredictionType) -> Tensor:
+        """What the denoiser should output at step i for a sample built from (x0, eps)."""
+        if prediction_type is PredictionType.EPSILON:
+            return eps
+        if prediction_type is PredictionType.SAMPLE:
+            return x0
+        return self.velocity(x0, eps, i)
+
+    def velocity(self, x0: Tensor, eps: Tensor, i: Tensor) -> Tensor:
+        """v = sqrt(ᾱ_t) ε - sqrt(1 - ᾱ_t) x_0."""
+        return _extract(self.sqrt_alphas_cumprod, i, x0.ndim) * eps - _extract(
+            self.sqrt_one_minus_alphas_cumprod, i, x0.ndim
+        ) * x0
+
+    def split(self, model_output: Tensor, x_t: Tensor, i: Tensor, prediction_type: PredictionType) -> tuple[Tensor, Tensor]:
+        """(pred_x0, pred_eps) implied by a denoiser output of the given type at step i.
+
+        With x_t = a x_0 + s ε (a = sqrt(ᾱ), s = sqrt(1 - ᾱ), a² + s² = 1):
+          ε-prediction: x_0 = (x_t - s ε) / a
+          x_0-prediction: ε = (x_t - a x_0) / s
+          v-prediction: x_0 = a x_t - s v,  ε = s x_t + a v
+        """
+        a = _extract(self.sqrt_alphas_cumprod, i, x_t.ndim)
+        s = _extract(self.sqrt_one_minus_alphas_cumprod, i, x_t.ndim)
+        if prediction_type is PredictionType.EPSILON:
+            return (x_t - s * model_output) / a, model_output
+        if prediction_type is PredictionType.SAMPLE:
+            return model_output, (x_t - a * model_output) / s
+        return a * x_t - s * model_output, s * x_t + a * model_output
+
+    def score(self, eps: Tensor, i: Tensor) -> Tensor:
+        """∇_x log q(x_t) ≈ -ε / sqrt(1 - ᾱ_t): noise prediction and score matching are one object."""
+        return -eps / _extract(self.sqrt_one_minus_alphas_cumprod, i, eps.ndim)
+
+    def eps_from_score(self, score: Tensor, i: Tensor) -> Tensor:
+        return -score * _extract(self.sqrt_one_minus_alphas_cumprod, i, score.ndim)
+
+    def extra_repr(self) -> str:
+        return f"steps={len(self)}, timesteps=[{int(self.timesteps[0])}..{int(self.timesteps[-1])}]"
