@@ -1,0 +1,343 @@
+"""`DdpmHeadPolicy`: LeRobot's policy shell around a conditional diffusion model over action chunks.
+
+Batch contract (after LeRobot's preprocessor has normalised it)::
+
+    training (`forward`):
+        "observation.state":             (B, n_obs_steps, state_dim)        optional
+        "observation.environment_state": (B, n_obs_steps, env_dim)          optional
+        "observation.image*":            (B, n_obs_steps, 3, H, W)          optional (one key a camera)
+        "action":                        (B, horizon, action_dim)           in [-1, 1] (MIN_MAX)
+        "action_is_pad":                 (B, horizon)                       bool
+    inference (`select_action`): the same observation keys without the n_obs_steps axis,
+        e.g. "observation.state": (B, state_dim); returns one action (B, action_dim).
+
+Only this module knows about batches, queues and normalisation; the maths lives in `schedule`,
+`samplers` and `denoiser`.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections import deque
+from collections.abc import Callable
+
+import torch
+import torch.nn.functional as F  # noqa: N812
+from torch import Tensor, nn
+
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
+
+from lerobot_ddpm_head.configuration_ddpm_head import DdpmHeadConfig
+from lerobot_ddpm_head.denoiser import ConditionalMlp, ConditionalUnet1d
+from lerobot_ddpm_head.samplers import DdpmVariance, ddim_sample, ddpm_sample
+from lerobot_ddpm_head.schedule import NoiseSchedule, PredictionType, TimestepSpacing
+
+
+class ObservationEncoder(nn.Module):
+    """Observation history -> one conditioning vector c: (B, n_obs_steps · per_step_dim).
+
+    Per step the features are laid out [state | images | environment_state], so the goal part
+    (environment_state) is a fixed slice of c: :attr:`goal_mask` marks it, for goal-only guidance.
+    """
+
+    def __init__(self, config: DdpmHeadConfig):
+        super().__init__()
+        self.state_key = OBS_STATE if config.robot_state_feature is not None else None
+        self.env_key = OBS_ENV_STATE if config.env_state_feature is not None else None
+        self.image_keys = list(config.image_features)
+        self.n_obs_steps = config.n_obs_steps
+        state_dim = config.robot_state_feature.shape[0] if self.state_key else 0
+        env_dim = config.env_state_feature.shape[0] if self.env_key else 0
+        self.rgb_encoders = nn.ModuleList()
+        image_dim = 0
+        if self.image_keys:
+            from lerobot_ddpm_head.vision import RgbEncoder
+
+            shape = tuple(next(iter(config.image_features.values())).shape)
+            n_encoders = len(self.image_keys) if config.use_separate_rgb_encoder_per_camera else 1
+            for _ in range(n_encoders):
+                self.rgb_encoders.append(
+                    RgbEncoder(
+                        shape,
+                        backbone=config.vision_backbone,
+                        pretrained_backbone_weights=config.pretrained_backbone_weights,
+                        resize_shape=config.resize_shape,
+                        crop_shape=config.crop_shape,
+                        crop_is_random=config.crop_is_random,
+                        use_group_norm=config.use_group_norm,
+                        num_keypoints=config.spatial_softmax_num_keypoints,
+                    )
+                )
+            image_dim = self.rgb_encoders[0].feature_dim * len(self.image_keys)
+        per_step = state_dim + image_dim + env_dim
+        self.cond_dim = per_step * self.n_obs_steps
+        step_mask = torch.zeros(per_step, dtype=torch.bool)
+        step_mask[state_dim + image_dim :] = True
+        self.register_buffer("goal_mask", step_mask.repeat(self.n_obs_steps), persistent=False)  # (cond_dim,)
+
+    def forward(self, batch: dict[str, Tensor]) -> Tensor:
+        parts = []
+        if self.state_key:
+            parts.append(batch[self.state_key])  # (B, S, Ds)
+        if self.image_keys:
+            B, S = batch[self.image_keys[0]].shape[:2]
+            feats = []
+            for k, key in enumerate(self.image_keys):
+                encoder = self.rgb_encoders[k if len(self.rgb_encoders) > 1 else 0]
+                feats.append(encoder(batch[key].flatten(0, 1)).view(B, S, -1))  # (B, S, 2K)
+            parts.append(torch.cat(feats, dim=-1))
+        if self.env_key:
+            parts.append(batch[self.env_key])  # (B, S, De)
+        return torch.cat(parts, dim=-1).flatten(1)  # (B, S · per_step)
+
+
+class DdpmHeadModel(nn.Module):
+    """ε_θ(x_t, t, c) with its observation encoder, learned null condition and noise schedule."""
+
+    def __init__(self, config: DdpmHeadConfig):
+        super().__init__()
+        self.config = config
+        self.action_dim = config.action_feature.shape[0]
+        self.encoder = ObservationEncoder(config)
+        cond_dim = self.encoder.cond_dim
+        if config.denoiser_type == "unet":
+            self.denoiser = ConditionalUnet1d(
+                self.action_dim,
+                cond_dim,
+                down_dims=tuple(config.down_dims),
+                kernel_size=config.kernel_size,
+                n_groups=config.n_groups,
+                diffusion_step_embed_dim=config.diffusion_step_embed_dim,
+                film_scale=config.use_film_scale_modulation,
+            )
+        else:
+            self.denoiser = ConditionalMlp(
+                self.action_dim,
+                config.horizon,
+                cond_dim,
+                hidden_dim=config.mlp_hidden_dim,
+                num_blocks=config.mlp_num_blocks,
+                diffusion_step_embed_dim=config.diffusion_step_embed_dim,
+            )
+        # Classifier-free guidance: the learned "no condition" vector ∅ and which dims of c it replaces.
+        self.null_cond = nn.Parameter(torch.zeros(cond_dim))
+        if config.guidance_condition == "goal":
+            self.register_buffer("drop_mask", self.encoder.goal_mask.clone(), persistent=False)
+        else:
+            self.register_buffer("drop_mask", torch.ones(cond_dim, dtype=torch.bool), persistent=False)
+        # Strings are parsed once, here.
+        self.prediction_type = PredictionType.parse(config.prediction_type)
+        self.schedule = NoiseSchedule.make(
+            config.beta_schedule, config.num_train_timesteps, config.beta_start, config.beta_end
+        )
+        self._inference_schedules: dict[tuple[int, str], NoiseSchedule] = {}
+
+    # ------------------------------------------------------------------ conditioning
+    def drop_condition(self, cond: Tensor, drop: Tensor) -> Tensor:
+        """Replace the guidance part of c by ∅ where `drop` (B,) is True."""
+        mask = drop[:, None] & self.drop_mask[None, :]  # (B, cond_dim)
+        return torch.where(mask, self.null_cond.to(cond.dtype).expand_as(cond), cond)
+
+    def guided_denoiser(self, cond: Tensor, guidance_scale: float) -> Callable[[Tensor, Tensor], Tensor]:
+        """The callable a sampler calls: (x_t, t) -> model output, with guidance folded in.
+
+        Scale 1: one network call, conditional. Otherwise the conditional and unconditional inputs run as
+        one batch of 2B and out = out_∅ + s (out_c - out_∅) (Ho & Salimans 2022, eq. 6).
+        """
+        if guidance_scale == 1.0:
+            return lambda x_t, t: self.denoiser(x_t, t, cond)
+        B = cond.shape[0]
+        uncond = self.drop_condition(cond, torch.ones(B, dtype=torch.bool, device=cond.device))
+        both = torch.cat([cond, uncond], dim=0)  # (2B, cond_dim)
+
+        def denoise(x_t: Tensor, t: Tensor) -> Tensor:
+            out = self.denoiser(torch.cat([x_t, x_t]), torch.cat([t, t]), both)
+            out_c, out_u = out[:B], out[B:]
+            return out_u + guidance_scale * (out_c - out_u)
+
+        return denoise
+
+    # ------------------------------------------------------------------ training
+    def compute_loss(self, batch: dict[str, Tensor], reduction: str = "mean") -> tuple[Tensor, dict]:
+        """L = E_{x_0, t, ε} ||target - ε_θ(sqrt(ᾱ_t) x_0 + sqrt(1 - ᾱ_t) ε, t, c)||² (DDPM eq. 14)."""
+        x0 = batch[ACTION]  # (B, horizon, A)
+        B = x0.shape[0]
+        if x0.shape[1] != self.config.horizon:
+            raise ValueError(
+                f"the batch's action chunk has {x0.shape[1]} steps but horizon={self.config.horizon}; "
+                "LeRobot's dataset builds chunks from the policy's action_delta_indices, so build the dataset from this config."
+            )
+        cond = self.encoder(batch)  # (B, cond_dim)
+        p = self.config.condition_dropout_prob
+        dropped = torch.zeros(B, dtype=torch.bool, device=x0.device)
+        if self.training and p > 0:
+            dropped = torch.rand(B, device=x0.device) < p
+            cond = self.drop_condition(cond, dropped)
+        eps = torch.randn_like(x0)
+        t = torch.randint(0, len(self.schedule), (B,), device=x0.device)
+        x_t = self.schedule.q_sample(x0, t, eps)
+        out = self.denoiser(x_t, t, cond)
+        target = self.schedule.training_target(x0, eps, t, self.prediction_type)
+        loss = F.mse_loss(out, target, reduction="none")  # (B, horizon, A)
+        if self.config.do_mask_loss_for_padding and "action_is_pad" in batch:
+            valid = (~batch["action_is_pad"]).unsqueeze(-1).to(loss.dtype)  # (B, horizon, 1)
+            per_sample = (loss * valid).sum((1, 2)) / (valid.sum((1, 2)) * loss.shape[-1]).clamp_min(1)
+        else:
+            per_sample = loss.mean((1, 2))  # (B,)
+        with torch.no_grad():
+            pred_x0, _ = self.schedule.split(out, x_t, t, self.prediction_type)
+            info = {
+                f"{self.prediction_type.value}_mse": float(per_sample.mean()),
+                "pred_x0_mse": float(F.mse_loss(pred_x0, x0)),
+                "cond_dropped_frac": float(dropped.float().mean()),
+            }
+        return (per_sample.mean() if reduction == "mean" else per_sample), info
+
+    # ------------------------------------------------------------------ sampling
+    def inference_schedule(self) -> NoiseSchedule:
+        """The (cached) respaced schedule for the sampler settings currently in the config."""
+        key = (self.config.effective_num_inference_steps, self.config.timestep_spacing)
+        schedule = self._inference_schedules.get(key)
+        if schedule is None or schedule.alphas_cumprod.device != self.schedule.alphas_cumprod.device:
+            schedule = self.schedule.for_inference(key[0], TimestepSpacing.parse(key[1]))
+            self._inference_schedules[key] = schedule
+        return schedule
+
+    @torch.no_grad()
+    def sample(self, cond: Tensor, noise: Tensor | None = None, generator: torch.Generator | None = None) -> Tensor:
+        """Draw action chunks x_0 ~ p_θ(x_0 | c) from x_T ~ N(0, I): (B, cond_dim) -> (B, horizon, A)."""
+        cfg = self.config
+        B = cond.shape[0]
+        if noise is None:
+            noise = torch.randn(
+                (B, cfg.horizon, self.action_dim), generator=generator, device=cond.device, dtype=cond.dtype
+            )
+        denoise = self.guided_denoiser(cond, cfg.guidance_scale)
+        clip = cfg.clip_sample_range if cfg.clip_sample else None
+        schedule = self.inference_schedule()
+        if cfg.noise_scheduler_type == "DDIM":
+            return ddim_sample(
+                denoise, schedule, noise, prediction_type=self.prediction_type, eta=cfg.eta,
+                clip_sample_range=clip, generator=generator,
+            )  # fmt: skip
+        return ddpm_sample(
+            denoise, schedule, noise, prediction_type=self.prediction_type,
+            variance=DdpmVariance.parse(cfg.ddpm_variance), clip_sample_range=clip, generator=generator,
+        )  # fmt: skip
+
+
+class DdpmHeadPolicy(PreTrainedPolicy):
+    """A diffusion action head: DDPM training, DDPM/DDIM sampling, classifier-free guidance, EMA weights."""
+
+    config_class = DdpmHeadConfig
+    name = "ddpm_head"
+
+    def __init__(self, config: DdpmHeadConfig, dataset_stats=None, dataset_meta=None, **kwargs):
+        super().__init__(config)
+        config.validate_features()
+        self.config = config
+        self.model = DdpmHeadModel(config)
+        # The EMA copy is a frozen twin of `model`: saved in the checkpoint, used for sampling, never optimised.
+        self.ema_model = None
+        if config.use_ema:
+            self.ema_model = copy.deepcopy(self.model).requires_grad_(False)
+            self.ema_model.config = config  # share the config: sampler overrides must reach both
+        self.register_buffer("ema_step", torch.zeros((), dtype=torch.long))
+        self._obs_keys = [
+            k for k in (OBS_STATE, OBS_ENV_STATE, *config.image_features) if k in (config.input_features or {})
+        ]
+        self.reset()
+
+    # ------------------------------------------------------------------ LeRobot hooks
+    def get_optim_params(self) -> dict:
+        return self.model.parameters()
+
+    def reset(self) -> None:
+        """Clear the observation history and the queued actions (call on env.reset())."""
+        self._queues = {k: deque(maxlen=self.config.n_obs_steps) for k in self._obs_keys}
+        self._queues[ACTION] = deque(maxlen=self.config.n_action_steps)
+
+    @torch.no_grad()
+    def update(self) -> None:
+        """EMA step after each optimiser step: θ_ema ← d θ_ema + (1 - d) θ, d = min(decay, (1 + k)/(10 + k))."""
+        if self.ema_model is None:
+            return
+        k = int(self.ema_step)
+        decay = min(self.config.ema_decay, (1 + k) / (10 + k))
+        for p_ema, p in zip(self.ema_model.parameters(), self.model.parameters(), strict=True):
+            p_ema.lerp_(p.detach(), 1.0 - decay)
+        for b_ema, b in zip(self.ema_model.buffers(), self.model.buffers(), strict=True):
+            b_ema.copy_(b)
+        self.ema_step += 1
+
+    @property
+    def inference_model(self) -> DdpmHeadModel:
+        return self.ema_model if self.ema_model is not None else self.model
+
+    def forward(self, batch: dict[str, Tensor], reduction: str = "mean") -> tuple[Tensor, dict]:
+        """Training loss on a batch (see the module docstring for shapes); the batch is not modified."""
+        batch = self._with_history_axis(batch)
+        return self.model.compute_loss(batch, reduction=reduction)
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None, **kwargs) -> Tensor:
+        """Sample a chunk of `horizon` actions and return the `n_action_steps` from the current step on.
+
+        With observations queued by `select_action` the history comes from the queues; otherwise the batch
+        must carry it, (B, n_obs_steps, ...) (e.g. a dataloader batch). Returns (B, n_action_steps, A).
+        """
+        if any(len(self._queues[k]) for k in self._obs_keys):
+            obs = {k: torch.stack(list(self._queues[k]), dim=1) for k in self._obs_keys}
+        else:
+            obs = self._with_history_axis({k: batch[k] for k in self._obs_keys})
+        _check_finite(obs)
+        model = self.inference_model
+        actions = model.sample(model.encoder(obs), noise=noise, generator=kwargs.get("generator"))
+        start = self.config.n_obs_steps - 1
+        actions = actions[:, start : start + self.config.n_action_steps]
+        if not bool(torch.isfinite(actions).all()):
+            raise FloatingPointError("ddpm_head sampled non-finite actions; refusing to return them.")
+        return actions
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None, **kwargs) -> Tensor:
+        """One action (B, A) for the current observation; plans a new chunk when the queue runs dry."""
+        missing = [k for k in self._obs_keys if k not in batch]
+        if missing:
+            raise KeyError(f"select_action needs the observation keys {self._obs_keys}; missing {missing}.")
+        for k in self._obs_keys:
+            queue = self._queues[k]
+            queue.append(batch[k])
+            while len(queue) < queue.maxlen:  # first call after reset: repeat the first observation
+                queue.append(batch[k])
+        if not self._queues[ACTION]:
+            chunk = self.predict_action_chunk(batch, noise=noise, **kwargs)  # (B, n_action_steps, A)
+            self._queues[ACTION].extend(chunk.transpose(0, 1))
+        return self._queues[ACTION].popleft()
+
+    # ------------------------------------------------------------------ helpers
+    def _with_history_axis(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        """A shallow copy in which every observation has its (B, n_obs_steps, ...) axis."""
+        out = dict(batch)
+        for k in self._obs_keys:
+            if k not in out:
+                raise KeyError(f"ddpm_head was configured with input '{k}', which the batch lacks ({sorted(batch)}).")
+            x = out[k]
+            base_ndim = 4 if k in self.config.image_features else 2
+            if x.ndim == base_ndim:
+                out[k] = x.unsqueeze(1).expand(-1, self.config.n_obs_steps, *x.shape[1:])
+            elif x.shape[1] != self.config.n_obs_steps:
+                raise ValueError(
+                    f"'{k}' carries {x.shape[1]} observation steps but n_obs_steps={self.config.n_obs_steps}."
+                )
+        return out
+
+
+def _check_finite(obs: dict[str, Tensor]) -> None:
+    for k, v in obs.items():
+        if v.is_floating_point() and not bool(torch.isfinite(v).all()):
+            raise ValueError(
+                f"observation '{k}' contains NaN or inf; ddpm_head refuses to act on it. "
+                "Check the sensor/env output (or its normalisation stats: min == max gives inf)."
+            )

@@ -1,0 +1,112 @@
+"""Image encoder: a torchvision ResNet trunk, spatial-softmax keypoints, group norm, random crop.
+
+(N, 3, H, W) normalised images -> (N, 2 K) features, K = ``spatial_softmax_num_keypoints``.
+Diffusion Policy's recipe (Chi et al. 2023, §3.2, after Levine et al. 2016 for the keypoints):
+BatchNorm is swapped for GroupNorm, which behaves the same in training and evaluation and with an EMA of
+the weights; a random crop is the only augmentation (a centre crop at evaluation).
+
+Weights are never downloaded: ``pretrained_backbone_weights`` is a path to a local torchvision state dict.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F  # noqa: N812
+from torch import Tensor, nn
+
+
+class SpatialSoftmax(nn.Module):
+    """Feature maps (N, C, H, W) -> K expected 2-d keypoint coordinates in [-1, 1]: (N, K, 2).
+
+    A 1x1 convolution maps C channels to K, a softmax over the H·W positions of each channel gives a
+    distribution, and its mean position is the keypoint.
+    """
+
+    def __init__(self, in_channels: int, height: int, width: int, num_keypoints: int):
+        super().__init__()
+        self.proj = nn.Conv2d(in_channels, num_keypoints, kernel_size=1)
+        ys, xs = torch.meshgrid(torch.linspace(-1, 1, height), torch.linspace(-1, 1, width), indexing="ij")
+        self.register_buffer("pos", torch.stack([xs.reshape(-1), ys.reshape(-1)], dim=-1), persistent=False)  # (HW, 2)
+
+    def forward(self, features: Tensor) -> Tensor:
+        logits = self.proj(features).flatten(2)  # (N, K, HW)
+        return F.softmax(logits, dim=-1) @ self.pos  # (N, K, 2)
+
+
+def _replace_batchnorm_with_groupnorm(module: nn.Module) -> None:
+    for name, child in module.named_children():
+        if isinstance(child, nn.BatchNorm2d):
+            setattr(module, name, nn.GroupNorm(max(child.num_features // 16, 1), child.num_features))
+        else:
+            _replace_batchnorm_with_groupnorm(child)
+
+
+def _load_backbone(name: str, weights_path: str | None) -> nn.Module:
+    import torchvision
+
+    if not hasattr(torchvision.models, name):
+        raise ValueError(f"`vision_backbone`={name!r} is not a torchvision model; use e.g. 'resnet18'.")
+    net = getattr(torchvision.models, name)(weights=None)
+    if weights_path is not None:
+        path = Path(weights_path).expanduser()
+        if not path.is_file():
+            raise FileNotFoundError(
+                f"`pretrained_backbone_weights`={weights_path!r} is not a file. ddpm_head never downloads weights: "
+                "pass the path of a local torchvision state dict (e.g. resnet18-f37072fd.pth), or None for random init."
+            )
+        state = torch.load(path, map_location="cpu", weights_only=True)
+        missing, unexpected = net.load_state_dict(state, strict=False)
+        if [k for k in missing if not k.startswith("fc.")]:
+            raise ValueError(f"{path} does not hold {name} weights: missing {missing[:5]} ...")
+    return net
+
+
+class RgbEncoder(nn.Module):
+    """Resize (optional) → crop (random in training, centre in eval) → ResNet trunk → keypoints → linear."""
+
+    def __init__(
+        self,
+        image_shape: tuple[int, int, int],
+        backbone: str = "resnet18",
+        pretrained_backbone_weights: str | None = None,
+        resize_shape: tuple[int, int] | None = None,
+        crop_shape: tuple[int, int] | None = None,
+        crop_is_random: bool = True,
+        use_group_norm: bool = True,
+        num_keypoints: int = 32,
+    ):
+        super().__init__()
+        self.resize_shape = tuple(resize_shape) if resize_shape is not None else None
+        self.crop_shape = tuple(crop_shape) if crop_shape is not None else None
+        self.crop_is_random = crop_is_random
+        net = _load_backbone(backbone, pretrained_backbone_weights)
+        if use_group_norm:
+            _replace_batchnorm_with_groupnorm(net)
+        self.trunk = nn.Sequential(*list(net.children())[:-2])  # drop avgpool and fc
+        h, w = self.crop_shape or self.resize_shape or image_shape[1:]
+        with torch.no_grad():
+            fmap = self.trunk(torch.zeros(1, image_shape[0], h, w))  # (1, C, h', w')
+        self.pool = SpatialSoftmax(fmap.shape[1], fmap.shape[2], fmap.shape[3], num_keypoints)
+        self.feature_dim = 2 * num_keypoints
+        self.out = nn.Sequential(nn.Linear(self.feature_dim, self.feature_dim), nn.ReLU())
+
+    def _crop(self, x: Tensor) -> Tensor:
+        ch, cw = self.crop_shape
+        H, W = x.shape[-2:]
+        if self.training and self.crop_is_random:
+            top = int(torch.randint(0, H - ch + 1, ()).item())
+            left = int(torch.randint(0, W - cw + 1, ()).item())
+        else:
+            top, left = (H - ch) // 2, (W - cw) // 2
+        return x[..., top : top + ch, left : left + cw]
+
+    def forward(self, images: Tensor) -> Tensor:
+        x = images  # (N, 3, H, W)
+        if self.resize_shape is not None and tuple(x.shape[-2:]) != self.resize_shape:
+            x = F.interpolate(x, size=self.resize_shape, mode="bilinear", align_corners=False)
+        if self.crop_shape is not None:
+            x = self._crop(x)
+        keypoints = self.pool(self.trunk(x))  # (N, K, 2)
+        return self.out(keypoints.flatten(1))  # (N, 2K)
