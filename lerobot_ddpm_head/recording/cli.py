@@ -1,0 +1,94 @@
+"""``ddpm-head-record``: roll out a scripted expert and write a LeRobotDataset v3.
+
+    ddpm-head-record --task PointMaze_Ring-v3 --episodes 100 --root data/ring --repo-id me/ring
+    ddpm-head-record --task FetchPush-v4 --episodes 200 --camera --only-success --action-noise 0.05
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="ddpm-head-record", description=__doc__.split("\n\n")[0].split(": ", 1)[1],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="Tasks with an expert: FetchReach-v4, FetchPush-v4, FetchPickAndPlace-v4, "
+                                       "PointMaze_{UMaze,Open,Medium,Large,Ring,Custom}-v3.")
+    p.add_argument("--task", required=True, help="env task, e.g. FetchPush-v4 or PointMaze_Ring-v3")
+    p.add_argument("--expert", default="auto", help="expert name (default: the task's expert)")
+    p.add_argument("--episodes", type=int, default=50, help="episodes to save (default 50)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="first reset seed; episode i uses seed+i (default 0, or continue after --append)")
+    p.add_argument("--only-success", action="store_true", help="keep only successful episodes")
+    p.add_argument("--max-attempts", type=int, default=None, help="rollouts at most (default 4x episodes)")
+    p.add_argument("--action-noise", type=float, default=0.0, help="std of Gaussian noise on expert actions")
+    p.add_argument("--root", default=None, help="dataset folder (default $HF_LEROBOT_HOME/<repo-id>)")
+    p.add_argument("--repo-id", default=None, help="dataset repo id (default local/<task>)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --root")
+    g.add_argument("--append", action="store_true", help="add episodes to an existing dataset at --root")
+    p.add_argument("--camera", action="store_true", help="also record a headless camera (observation.image)")
+    p.add_argument("--height", type=int, default=96, help="camera height (default 96)")
+    p.add_argument("--width", type=int, default=96, help="camera width (default 96)")
+    p.add_argument("--camera-name", default=None, help="MuJoCo camera name (default: the env's view)")
+    p.add_argument("--images", action="store_true", help="store camera frames as PNG images, not video")
+    p.add_argument("--episode-length", type=int, default=None, help="steps per episode (default: the task's)")
+    p.add_argument("--maze-map", default=None, help="PointMaze layout as JSON, e.g. '[[1,1,1],[1,0,1],...]'")
+    p.add_argument("--start-cell", default=None, help="PointMaze start cell 'row,col'")
+    p.add_argument("--goal-cell", default=None, help="PointMaze goal cell 'row,col'")
+    p.add_argument("--push-to-hub", action="store_true", help="upload with LeRobotDataset.push_to_hub")
+    p.add_argument("--private", action="store_true", help="create the Hub repo private")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def _cell(text: str | None, name: str):
+    if text is None:
+        return None
+    try:
+        r, c = (int(v) for v in text.split(","))
+    except ValueError:
+        raise SystemExit(f"error: --{name}={text!r} is not a cell: write it as row,col (e.g. 1,2).") from None
+    return [r, c]
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    cfg_kwargs = {"obs_type": "pixels_state" if args.camera else "state", "observation_height": args.height,
+                  "observation_width": args.width, "camera_name": args.camera_name,
+                  "episode_length": args.episode_length}
+    if args.maze_map or args.start_cell or args.goal_cell:
+        if not args.task.startswith("PointMaze_"):
+            raise SystemExit(f"error: --maze-map/--start-cell/--goal-cell only apply to PointMaze tasks, "
+                             f"not {args.task}.")
+        try:
+            cfg_kwargs["maze_map"] = json.loads(args.maze_map) if args.maze_map else None
+        except json.JSONDecodeError as e:
+            raise SystemExit(f"error: --maze-map is not JSON ({e}): write it like '[[1,1,1],[1,0,1],[1,1,1]]'.")
+        cfg_kwargs["start_cell"] = _cell(args.start_cell, "start-cell")
+        cfg_kwargs["goal_cell"] = _cell(args.goal_cell, "goal-cell")
+    from lerobot_ddpm_head.recording.recorder import DatasetExistsError, RecordingSummary, record_dataset
+
+    summary = RecordingSummary()
+    try:
+        ds = record_dataset(args.task, args.expert, args.episodes, args.root, args.repo_id, seed=args.seed,
+                            only_success=args.only_success, action_noise=args.action_noise,
+                            overwrite=args.overwrite, append=args.append, max_attempts=args.max_attempts,
+                            use_videos=not args.images, push_to_hub=args.push_to_hub, private=args.private,
+                            progress=not args.no_progress, summary=summary, **cfg_kwargs)
+    except KeyboardInterrupt:
+        print(f"interrupted: {summary.line()}", file=sys.stderr)
+        return 130
+    except (ValueError, DatasetExistsError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"{summary.line()} -> {ds.root}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
