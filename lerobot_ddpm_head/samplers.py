@@ -21,13 +21,14 @@ No noise is added at the last step (i = 0). With ``clip_sample`` the predicted x
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Callable
 from typing import Protocol
 
 import torch
 from torch import Tensor
 
-from lerobot_ddpm_head.schedule import NoiseSchedule, PredictionType, _extract
+from lerobot_ddpm_head.schedule import NoiseSchedule, PredictionType
 
 Denoiser = Callable[[Tensor, Tensor], Tensor]
 
@@ -54,19 +55,13 @@ class StepFn(Protocol):
 
 
 def _predict(
-    schedule: NoiseSchedule,
-    i: int,
-    x_t: Tensor,
-    model_output: Tensor,
-    prediction_type: PredictionType,
-    clip_sample_range: float | None,
-) -> tuple[Tensor, Tensor, Tensor]:
-    """(index tensor, x̂_0, ε̂) at step i, x̂_0 clamped when a clip range is given."""
-    idx = torch.full((x_t.shape[0],), i, dtype=torch.long, device=x_t.device)
-    pred_x0, pred_eps = schedule.split(model_output, x_t, idx, prediction_type)
+    ab: float, x_t: Tensor, model_output: Tensor, prediction_type: PredictionType, clip_sample_range: float | None
+) -> tuple[Tensor, Tensor]:
+    """(x̂_0, ε̂) at noise level ᾱ, x̂_0 clamped when a clip range is given."""
+    pred_x0, pred_eps = NoiseSchedule.split_scalar(model_output, x_t, ab, prediction_type)
     if clip_sample_range is not None:
         pred_x0 = pred_x0.clamp(-clip_sample_range, clip_sample_range)
-    return idx, pred_x0, pred_eps
+    return pred_x0, pred_eps
 
 
 def ddpm_step(
@@ -81,14 +76,17 @@ def ddpm_step(
     clip_sample_range: float | None = None,
 ) -> Tensor:
     """One ancestral step x_i -> x_{i-1}, a draw from p_θ(x_{i-1} | x_i) = q(x_{i-1} | x_i, x̂_0)."""
-    idx, pred_x0, _ = _predict(schedule, i, x_t, model_output, prediction_type, clip_sample_range)
-    mean = _extract(schedule.posterior_coef_x0, idx, x_t.ndim) * pred_x0 + _extract(
-        schedule.posterior_coef_xt, idx, x_t.ndim
-    ) * x_t
+    ab, ab_prev = schedule.ab64[i], schedule.ab_prev64[i]
+    beta = 1.0 - ab / ab_prev
+    pred_x0, _ = _predict(ab, x_t, model_output, prediction_type, clip_sample_range)
+    # posterior mean coefficients (DDPM eq. 7), in double precision
+    coef_x0 = math.sqrt(ab_prev) * beta / (1.0 - ab)
+    coef_xt = math.sqrt(1.0 - beta) * (1.0 - ab_prev) / (1.0 - ab)
+    mean = coef_x0 * pred_x0 + coef_xt * x_t
     if i == 0 or noise is None:
         return mean
-    var = schedule.betas[i] if variance is DdpmVariance.BETA else schedule.posterior_variance[i].clamp(min=1e-20)
-    return mean + var.sqrt() * noise
+    var = beta if variance is DdpmVariance.BETA else max(beta * (1.0 - ab_prev) / (1.0 - ab), 1e-20)
+    return mean + math.sqrt(var) * noise
 
 
 def ddim_step(
@@ -103,12 +101,12 @@ def ddim_step(
     clip_sample_range: float | None = None,
 ) -> Tensor:
     """One DDIM step x_i -> x_{i-1} (Song et al. eq. 12). η = 0: deterministic; η = 1: DDPM's β̃ variance."""
-    _, pred_x0, pred_eps = _predict(schedule, i, x_t, model_output, prediction_type, clip_sample_range)
-    ab, ab_prev = schedule.alphas_cumprod[i], schedule.alphas_cumprod_prev[i]
-    sigma2 = (eta**2) * (1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev)
-    x_prev = ab_prev.sqrt() * pred_x0 + (1 - ab_prev - sigma2).clamp(min=0).sqrt() * pred_eps
-    if eta > 0 and noise is not None and i > 0:
-        x_prev = x_prev + sigma2.sqrt() * noise
+    ab, ab_prev = schedule.ab64[i], schedule.ab_prev64[i]
+    pred_x0, pred_eps = _predict(ab, x_t, model_output, prediction_type, clip_sample_range)
+    sigma2 = (eta**2) * (1.0 - ab_prev) / (1.0 - ab) * (1.0 - ab / ab_prev)  # eq. 16
+    x_prev = math.sqrt(ab_prev) * pred_x0 + math.sqrt(max(1.0 - ab_prev - sigma2, 0.0)) * pred_eps
+    if sigma2 > 0 and noise is not None:
+        x_prev = x_prev + math.sqrt(sigma2) * noise
     return x_prev
 
 

@@ -160,8 +160,12 @@ class NoiseSchedule(nn.Module):
         for name, value in f32.items():
             self.register_buffer(name, value.to(torch.float32), persistent=False)
         self.register_buffer("timesteps", timesteps.to(torch.long), persistent=False)
-        # float64 copy of ᾱ, kept so that respacing a respaced schedule loses no precision.
+        # float64 copy of ᾱ, kept so that respacing a respaced schedule loses no precision, and the same as
+        # Python floats: a sampler step needs only scalars of step i, best computed in double precision
+        # (1 - ᾱ' - σ² cancels badly in float32) and cheapest as plain floats (no tensor op per scalar).
         self._alphas_cumprod64 = ab.cpu()
+        self.ab64: list[float] = ab.tolist()
+        self.ab_prev64: list[float] = ab_prev.tolist()
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -240,6 +244,18 @@ class NoiseSchedule(nn.Module):
         """
         a = _extract(self.sqrt_alphas_cumprod, i, x_t.ndim)
         s = _extract(self.sqrt_one_minus_alphas_cumprod, i, x_t.ndim)
+        if prediction_type is PredictionType.EPSILON:
+            return (x_t - s * model_output) / a, model_output
+        if prediction_type is PredictionType.SAMPLE:
+            return model_output, (x_t - a * model_output) / s
+        return a * x_t - s * model_output, s * x_t + a * model_output
+
+    @staticmethod
+    def split_scalar(
+        model_output: Tensor, x_t: Tensor, ab: float, prediction_type: PredictionType
+    ) -> tuple[Tensor, Tensor]:
+        """:meth:`split` for one noise level ᾱ given as a Python float (every row at the same step)."""
+        a, s = math.sqrt(ab), math.sqrt(1.0 - ab)
         if prediction_type is PredictionType.EPSILON:
             return (x_t - s * model_output) / a, model_output
         if prediction_type is PredictionType.SAMPLE:
