@@ -1,0 +1,84 @@
+"""Helpers shared by the tests: small real LeRobotDataset folders and small policy configs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+def write_toy_dataset(
+    root: Path,
+    repo_id: str = "local/toy",
+    n_episodes: int = 4,
+    length: int = 30,
+    state_dim: int = 4,
+    env_dim: int = 2,
+    action_dim: int = 2,
+    seed: int = 0,
+):
+    """A LeRobotDataset v3 of a point that moves toward a goal: state = [x, y, vx, vy], env = goal, action = step.
+
+    Written through LeRobot's `create -> add_frame -> save_episode -> finalize`, so it is a real dataset.
+    """
+    from lerobot.datasets import LeRobotDataset
+
+    features = {
+        "observation.state": {"dtype": "float32", "shape": (state_dim,), "names": [f"s{i}" for i in range(state_dim)]},
+        "action": {"dtype": "float32", "shape": (action_dim,), "names": [f"a{i}" for i in range(action_dim)]},
+    }
+    if env_dim:
+        features["observation.environment_state"] = {
+            "dtype": "float32", "shape": (env_dim,), "names": [f"g{i}" for i in range(env_dim)],
+        }  # fmt: skip
+    ds = LeRobotDataset.create(repo_id=repo_id, fps=10, features=features, root=root, use_videos=False)
+    rng = np.random.default_rng(seed)
+    for _ in range(n_episodes):
+        pos = rng.uniform(-1, 1, 2).astype(np.float32)
+        goal = rng.uniform(-1, 1, 2).astype(np.float32)
+        vel = np.zeros(2, np.float32)
+        for _ in range(length):
+            action = np.clip(2.0 * (goal - pos), -1, 1).astype(np.float32)[:action_dim]
+            state = np.concatenate([pos, vel])[:state_dim].astype(np.float32)
+            frame = {"observation.state": state, "action": action, "task": "reach the goal"}
+            if env_dim:
+                frame["observation.environment_state"] = goal[:env_dim]
+            ds.add_frame(frame)
+            vel = 0.1 * np.pad(action, (0, max(0, 2 - action_dim)))
+            pos = (pos + vel).astype(np.float32)
+        ds.save_episode()
+    ds.finalize()
+    return ds
+
+
+def make_config(**overrides):
+    """A small ddpm_head config with state + env-state inputs and a 2-d action (features filled in)."""
+    from lerobot.configs.types import FeatureType, PolicyFeature
+
+    from lerobot_ddpm_head import DdpmHeadConfig
+
+    kw = dict(
+        device="cpu",
+        input_features={
+            "observation.state": PolicyFeature(FeatureType.STATE, (4,)),
+            "observation.environment_state": PolicyFeature(FeatureType.ENV, (2,)),
+        },
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (2,))},
+        mlp_hidden_dim=64,
+        mlp_num_blocks=2,
+        diffusion_step_embed_dim=32,
+    )
+    kw.update(overrides)
+    return DdpmHeadConfig(**kw)
+
+
+def make_batch(cfg, batch_size: int = 8, seed: int = 0) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    batch = {}
+    for key, ft in cfg.input_features.items():
+        batch[key] = torch.randn(batch_size, cfg.n_obs_steps, *ft.shape, generator=g)
+    a = cfg.action_feature.shape[0]
+    batch["action"] = torch.rand(batch_size, cfg.horizon, a, generator=g) * 2 - 1
+    batch["action_is_pad"] = torch.zeros(batch_size, cfg.horizon, dtype=torch.bool)
+    return batch
