@@ -11,6 +11,9 @@ from __future__ import annotations
 
 import logging
 import shutil
+import signal
+import threading
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -51,6 +54,32 @@ class RecordingSummary:
         return (f"{self.saved} episodes saved ({self.frames} frames, {fps:.0f} frames/s); expert success "
                 f"{self.successes}/{self.attempted} = {100 * self.success_rate:.1f}%"
                 + ("; interrupted (the partial episode was dropped)" if self.interrupted else ""))
+
+
+@contextmanager
+def _sigint_deferred():
+    """Hold Ctrl-C while LeRobot writes an episode (an interrupt inside save_episode leaves a broken buffer);
+    re-raise it as KeyboardInterrupt once the episode is on disk."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if caught:
+        raise KeyboardInterrupt
+
+
+def _drop_partial_episode(ds) -> None:
+    try:
+        pending = ds.has_pending_frames()
+    except KeyError:  # a buffer left half-reset
+        pending = True
+    if pending:
+        ds.clear_episode_buffer()
 
 
 def dataset_features(cfg: _RoboticsEnvConfig, use_videos: bool = True) -> dict:
@@ -99,14 +128,15 @@ def _open_dataset(cfg, features, repo_id, root: Path, overwrite: bool, append: b
                                  robot_type=cfg.family, use_videos=use_videos)
 
 
-def _next_seed(ds) -> int:
-    try:
-        seeds = ds.meta.episodes  # per-episode stats hold min/max of every column
-        if seeds is not None and "stats/episode_seed/max" in seeds.column_names:
-            return int(np.max(np.asarray(seeds["stats/episode_seed/max"]))) + 1
-    except Exception:  # noqa: BLE001  (fresh datasets have no episode table yet)
-        pass
-    return 0
+def _next_seed(root: Path) -> int:
+    """One past the largest ``episode_seed`` already in the dataset's parquet files (0 if none)."""
+    import pyarrow.parquet as pq
+
+    best = -1
+    for f in sorted((root / "data").rglob("*.parquet")):
+        col = pq.read_table(f, columns=["episode_seed"]).column("episode_seed").to_pylist()
+        best = max([best] + [int(v[0] if isinstance(v, list) else v) for v in col])
+    return best + 1
 
 
 def record_dataset(
@@ -166,7 +196,7 @@ def record_dataset(
     features = dataset_features(cfg, use_videos=use_videos)
     ds = _open_dataset(cfg, features, repo_id, root, overwrite, append, use_videos)
     if seed is None:
-        seed = _next_seed(ds) if append else 0
+        seed = _next_seed(root) if append else 0
     max_attempts = max_attempts or (4 * n_episodes if only_success else n_episodes)
     summary = summary if summary is not None else RecordingSummary()
     gym_env = cfg.make()
@@ -209,17 +239,17 @@ def record_dataset(
             if isinstance(route, str):
                 summary.routes[route] = summary.routes.get(route, 0) + 1
             if success or not only_success:
-                ds.save_episode()
-                summary.saved += 1
-                summary.frames += n_frames
+                with _sigint_deferred():
+                    ds.save_episode()
+                    summary.saved += 1
+                    summary.frames += n_frames
                 bar.update(1)
             else:
                 ds.clear_episode_buffer()
             bar.set_postfix(success=f"{100 * summary.success_rate:.0f}%", tried=summary.attempted)
     except KeyboardInterrupt:
         summary.interrupted = True
-        if ds.has_pending_frames():
-            ds.clear_episode_buffer()
+        _drop_partial_episode(ds)
         raise
     finally:
         bar.close()
