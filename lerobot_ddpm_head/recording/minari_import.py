@@ -104,7 +104,7 @@ def _success(ep, cfg, t: int) -> bool:
     infos = ep.infos or {}
     for key in ("is_success", "success"):
         if key in infos:
-            return bool(np.asarray(infos[key])[t + 1])  # infos are N+1 long (reset first)
+            return bool(np.asarray(infos[key])[t + 1].any())  # infos are N+1 long (reset first)
     return bool(ep.terminations[t]) and cfg.family == "pointmaze"
 
 
