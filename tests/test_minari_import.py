@@ -22,6 +22,9 @@ def _make_minari(tmp_path, monkeypatch, task="PointMaze_UMaze-v3", n_eps=2, **ma
     gym.register_envs(gymnasium_robotics)
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
     env = gym.make(task, **make_kwargs)
+    tmp_xml = getattr(env.unwrapped, "tmp_xml_file_path", None)  # upstream maze envs leave this behind
+    if tmp_xml and os.path.exists(tmp_xml):
+        os.remove(tmp_xml)
     buffers = []
     for ep in range(n_eps):
         obs, _ = env.reset(seed=ep)
