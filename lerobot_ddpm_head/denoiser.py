@@ -11,6 +11,10 @@ inside every residual block: h ← γ ⊙ h + β.
 
 * :class:`ConditionalUnet1d` is Diffusion Policy's design (Chi et al. 2023): 1-d convolutions over the
   time axis of the action chunk, downsampled by 2 at every stage but the last, with skip connections.
+Everything that depends on (t, c) alone (the time embedding and every block's FiLM parameters) is split
+out as ``condition(t, c)``, so that a sampler computes it for all its steps at once (:func:`prepare`) and
+each denoising step runs only the trunk: ``forward(x, t, c) == forward_conditioned(x, condition(t, c))``.
+
 * :class:`ConditionalMlp` flattens the chunk and runs a stack of FiLM residual MLP blocks: far fewer
   FLOPs, and a handful of large matrix products, which is what a CPU runs fast at batch size 1.
 """
@@ -73,9 +77,13 @@ class FilmResidualBlock1d(nn.Module):
         self.film = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, out_channels * (2 if film_scale else 1)))
         self.residual = nn.Conv1d(in_channels, out_channels, 1) if in_channels != out_channels else nn.Identity()
 
-    def forward(self, x: Tensor, cond: Tensor) -> Tensor:
+    def film_params(self, cond: Tensor) -> Tensor:
+        return self.film(cond)  # (B, C_out or 2 C_out)
+
+    def forward(self, x: Tensor, film: Tensor) -> Tensor:
+        """film: this block's precomputed FiLM output (B, C_out or 2 C_out), see :meth:`film_params`."""
         h = self.conv1(x)  # (B, C_out, T)
-        film = self.film(cond).unsqueeze(-1)  # (B, C_out or 2 C_out, 1)
+        film = film.unsqueeze(-1)  # (B, C_out or 2 C_out, 1)
         if self.film_scale:
             gamma, beta = film.chunk(2, dim=1)
             h = gamma * h + beta
@@ -136,20 +144,41 @@ class ConditionalUnet1d(nn.Module):
             Conv1dBlock(down_dims[0], down_dims[0], kernel_size, n_groups), nn.Conv1d(down_dims[0], action_dim, 1)
         )
 
-    def forward(self, x_t: Tensor, t: Tensor, cond: Tensor) -> Tensor:
-        x = x_t.transpose(1, 2)  # (B, A, T)
+    def blocks(self) -> list[FilmResidualBlock1d]:
+        """Every FiLM block, in the order :meth:`forward_film` consumes their parameters."""
+        out = []
+        for block1, block2, _ in self.down:
+            out += [block1, block2]
+        out += list(self.mid)
+        for block1, block2, _ in self.up:
+            out += [block1, block2]
+        return out
+
+    def condition(self, t: Tensor, cond: Tensor) -> list[Tensor]:
+        """Everything that depends on (t, c) only: the FiLM parameters of every block, (B, ·) each.
+
+        A sampler computes them for all its steps in one batch, once per chunk (see `Denoiser.prepare`).
+        """
         film = torch.cat([self.time_encoder(t), cond], dim=-1)  # (B, embed + cond_dim)
+        return [block.film_params(film) for block in self.blocks()]
+
+    def forward_conditioned(self, x_t: Tensor, films: list[Tensor]) -> Tensor:
+        x = x_t.transpose(1, 2)  # (B, A, T)
+        films = iter(films)
         skips = []
         for block1, block2, downsample in self.down:
-            x = block2(block1(x, film), film)
+            x = block2(block1(x, next(films)), next(films))
             skips.append(x)
             x = downsample(x)  # (B, C, T / 2) except at the last stage
         for block in self.mid:
-            x = block(x, film)
+            x = block(x, next(films))
         for block1, block2, upsample in self.up:
             x = torch.cat([x, skips.pop()], dim=1)  # (B, 2 C, T_k); the first stage's skip is never used
-            x = upsample(block2(block1(x, film), film))  # (B, C', 2 T_k)
+            x = upsample(block2(block1(x, next(films)), next(films)))  # (B, C', 2 T_k)
         return self.final(x).transpose(1, 2)  # (B, T, A)
+
+    def forward(self, x_t: Tensor, t: Tensor, cond: Tensor) -> Tensor:
+        return self.forward_conditioned(x_t, self.condition(t, cond))
 
 
 class FilmResidualMlpBlock(nn.Module):
@@ -162,8 +191,11 @@ class FilmResidualMlpBlock(nn.Module):
         self.fc1 = nn.Linear(dim, dim)
         self.fc2 = nn.Linear(dim, dim)
 
-    def forward(self, x: Tensor, cond: Tensor) -> Tensor:
-        gamma, beta = self.film(cond).chunk(2, dim=-1)  # (B, D) each
+    def film_params(self, cond: Tensor) -> Tensor:
+        return self.film(cond)  # (B, 2 D)
+
+    def forward(self, x: Tensor, film: Tensor) -> Tensor:
+        gamma, beta = film.chunk(2, dim=-1)  # (B, D) each
         h = self.norm(x) * (1 + gamma) + beta
         h = self.fc2(F.silu(self.fc1(F.silu(h))))
         return x + h
@@ -196,12 +228,39 @@ class ConditionalMlp(nn.Module):
         nn.init.zeros_(self.out.weight)
         nn.init.zeros_(self.out.bias)
 
-    def forward(self, x_t: Tensor, t: Tensor, cond: Tensor) -> Tensor:
+    def condition(self, t: Tensor, cond: Tensor) -> list[Tensor]:
+        """Everything that depends on (t, c) only: [c', FiLM of block 1, ..., FiLM of block n], (B, ·) each."""
         c = self.cond_proj(torch.cat([self.time_encoder(t), cond], dim=-1))  # (B, D)
+        return [c, *(block.film_params(c) for block in self.blocks)]
+
+    def forward_conditioned(self, x_t: Tensor, films: list[Tensor]) -> Tensor:
+        c, *block_films = films
         h = self.inp(torch.cat([x_t.flatten(1), c], dim=-1))  # (B, D)
-        for block in self.blocks:
-            h = block(h, c)
+        for block, film in zip(self.blocks, block_films, strict=True):
+            h = block(h, film)
         return self.out(F.silu(self.out_norm(h))).view(-1, self.horizon, self.action_dim)  # (B, T, A)
+
+    def forward(self, x_t: Tensor, t: Tensor, cond: Tensor) -> Tensor:
+        return self.forward_conditioned(x_t, self.condition(t, cond))
+
+
+def prepare(denoiser: ConditionalMlp | ConditionalUnet1d, cond: Tensor, timesteps: Tensor):
+    """A sampler's ``denoise(x_t, t)`` for a fixed condition, with all (t, c) work done up front.
+
+    cond: (B, C); timesteps: (n,) the training timesteps the sampler will visit. The conditioning of all n
+    steps is computed as one batch of n·B rows, so a step costs only the trunk's work on x_t. Returns a
+    callable that is exactly ``lambda x_t, t: denoiser(x_t, t, cond)`` at those timesteps.
+    """
+    n, B = len(timesteps), cond.shape[0]
+    t_all = timesteps.repeat_interleave(B)  # (n B,)
+    films = denoiser.condition(t_all, cond.repeat(n, 1))  # list of (n B, ·)
+    per_step = [[f[k * B : (k + 1) * B] for f in films] for k in range(n)]
+    index = {int(t): k for k, t in enumerate(timesteps.tolist())}
+
+    def denoise(x_t: Tensor, t: Tensor) -> Tensor:
+        return denoiser.forward_conditioned(x_t, per_step[index[int(t[0])]])
+
+    return denoise
 
 
 def count_parameters(module: nn.Module) -> int:

@@ -29,7 +29,7 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 
 from lerobot_ddpm_head.configuration_ddpm_head import DdpmHeadConfig
-from lerobot_ddpm_head.denoiser import ConditionalMlp, ConditionalUnet1d
+from lerobot_ddpm_head.denoiser import ConditionalMlp, ConditionalUnet1d, prepare
 from lerobot_ddpm_head.samplers import DdpmVariance, ddim_sample, ddpm_sample
 from lerobot_ddpm_head.schedule import NoiseSchedule, PredictionType, TimestepSpacing
 
@@ -139,20 +139,23 @@ class DdpmHeadModel(nn.Module):
         mask = drop[:, None] & self.drop_mask[None, :]  # (B, cond_dim)
         return torch.where(mask, self.null_cond.to(cond.dtype).expand_as(cond), cond)
 
-    def guided_denoiser(self, cond: Tensor, guidance_scale: float) -> Callable[[Tensor, Tensor], Tensor]:
+    def guided_denoiser(
+        self, cond: Tensor, guidance_scale: float, timesteps: Tensor
+    ) -> Callable[[Tensor, Tensor], Tensor]:
         """The callable a sampler calls: (x_t, t) -> model output, with guidance folded in.
 
         Scale 1: one network call, conditional. Otherwise the conditional and unconditional inputs run as
-        one batch of 2B and out = out_∅ + s (out_c - out_∅) (Ho & Salimans 2022, eq. 6).
+        one batch of 2B and out = out_∅ + s (out_c - out_∅) (Ho & Salimans 2022, eq. 6). The conditioning
+        of every step in `timesteps` is computed up front (`denoiser.prepare`).
         """
         if guidance_scale == 1.0:
-            return lambda x_t, t: self.denoiser(x_t, t, cond)
+            return prepare(self.denoiser, cond, timesteps)
         B = cond.shape[0]
         uncond = self.drop_condition(cond, torch.ones(B, dtype=torch.bool, device=cond.device))
-        both = torch.cat([cond, uncond], dim=0)  # (2B, cond_dim)
+        both = prepare(self.denoiser, torch.cat([cond, uncond], dim=0), timesteps)  # rows: (2B, cond_dim)
 
         def denoise(x_t: Tensor, t: Tensor) -> Tensor:
-            out = self.denoiser(torch.cat([x_t, x_t]), torch.cat([t, t]), both)
+            out = both(torch.cat([x_t, x_t]), t)
             out_c, out_u = out[:B], out[B:]
             return out_u + guidance_scale * (out_c - out_u)
 
@@ -213,9 +216,9 @@ class DdpmHeadModel(nn.Module):
             noise = torch.randn(
                 (B, cfg.horizon, self.action_dim), generator=generator, device=cond.device, dtype=cond.dtype
             )
-        denoise = self.guided_denoiser(cond, cfg.guidance_scale)
-        clip = cfg.clip_sample_range if cfg.clip_sample else None
         schedule = self.inference_schedule()
+        denoise = self.guided_denoiser(cond, cfg.guidance_scale, schedule.timesteps)
+        clip = cfg.clip_sample_range if cfg.clip_sample else None
         if cfg.noise_scheduler_type == "DDIM":
             return ddim_sample(
                 denoise, schedule, noise, prediction_type=self.prediction_type, eta=cfg.eta,

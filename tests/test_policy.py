@@ -25,13 +25,18 @@ def _train(policy, steps=5, seed=0):
 
 
 class CallCounter:
-    def __init__(self, module):
-        self.calls, self.batch_sizes = 0, []
-        module.register_forward_hook(self)
+    """Counts denoising network calls (each runs the trunk once: `forward_conditioned`)."""
 
-    def __call__(self, module, args, out):
-        self.calls += 1
-        self.batch_sizes.append(args[0].shape[0])
+    def __init__(self, denoiser):
+        self.calls, self.batch_sizes = 0, []
+        inner = denoiser.forward_conditioned
+
+        def counted(x_t, films):
+            self.calls += 1
+            self.batch_sizes.append(x_t.shape[0])
+            return inner(x_t, films)
+
+        denoiser.forward_conditioned = counted
 
 
 @pytest.mark.parametrize("denoiser_type", ["mlp", "unet"])
@@ -178,3 +183,19 @@ def test_same_seed_gives_identical_weights_and_actions():
 
     (w1, a1), (w2, a2) = run(), run()
     assert torch.equal(w1, w2) and torch.equal(a1, a2)
+
+
+@pytest.mark.parametrize("denoiser_type", ["mlp", "unet"])
+def test_precomputed_conditioning_is_exactly_the_plain_forward(denoiser_type):
+    from lerobot_ddpm_head.denoiser import prepare
+
+    cfg = make_config(denoiser_type=denoiser_type, down_dims=(16, 32))
+    net = DdpmHeadPolicy(cfg).model.denoiser
+    torch.nn.init.normal_(net.out.weight) if denoiser_type == "mlp" else None
+    cond, x = torch.randn(3, 12), torch.randn(3, cfg.horizon, 2)
+    timesteps = torch.tensor([9, 19, 59, 99])
+    denoise = prepare(net, cond, timesteps)
+    for t in timesteps.tolist():
+        tt = torch.full((3,), t)
+        # (n·B-row and B-row matrix products may round differently in the last bits)
+        torch.testing.assert_close(denoise(x, tt), net(x, tt, cond), atol=1e-5, rtol=1e-4)
