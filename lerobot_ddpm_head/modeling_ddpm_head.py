@@ -274,6 +274,24 @@ class DdpmHeadPolicy(PreTrainedPolicy):
             b_ema.copy_(b)
         self.ema_step += 1
 
+    def generate_model_card(self, dataset_repo_id, model_type, license, tags, cfg=None, dataset_meta=None):
+        """The card LeRobot's `push_model_to_hub` uploads at the end of `lerobot-train --policy.push_to_hub=true`."""
+        from huggingface_hub import ModelCard
+
+        from lerobot_ddpm_head.hub import model_card
+
+        env = getattr(cfg, "env", None)
+        train = {"steps": cfg.steps, "batch_size": cfg.batch_size, "seed": cfg.seed} if cfg is not None else None
+        text = model_card(
+            self.config,
+            dataset_repo_id=dataset_repo_id,
+            env_type=getattr(env, "type", None) if env is not None else None,
+            env_task=getattr(env, "task", None) if env is not None else None,
+            n_params=sum(p.numel() for p in self.model.parameters()),
+            train=train,
+        )
+        return ModelCard(text)
+
     @property
     def inference_model(self) -> DdpmHeadModel:
         return self.ema_model if self.ema_model is not None else self.model
