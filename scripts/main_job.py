@@ -1,0 +1,182 @@
+"""The main job: record demonstrations -> train ddpm_head with lerobot-train -> evaluate with lerobot-eval.
+
+Run it through `bash scripts/main.sh` (which sets up the venv first). Every step is a real console command
+(`ddpm-head-record`, `lerobot-train`, `lerobot-eval`), printed before it runs, so the same can be done by hand.
+
+    python scripts/main_job.py                        # the default task: the two-route ring maze
+    python scripts/main_job.py --task fetch_reach     # any config in configs/
+    python scripts/main_job.py --steps 500 --episodes 20 --eval-episodes 10   # a quicker look
+
+Nothing the user already has is overwritten: a dataset already in data/<task> is reused, and each run
+writes into a new outputs/main/<task>-<time> folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+BIN = Path(sys.executable).parent
+
+# task name (configs/<name>.json) -> (env type, env task) for recording and evaluation
+TASKS = {
+    "pointmaze_ring": ("pointmaze", "PointMaze_Ring-v3"),
+    "pointmaze_medium": ("pointmaze", "PointMaze_Medium-v3"),
+    "fetch_reach": ("fetch", "FetchReach-v4"),
+    "fetch_push": ("fetch", "FetchPush-v4"),
+    "fetch_pick_and_place": ("fetch", "FetchPickAndPlace-v4"),
+}
+STEP_LINE = re.compile(r"step:(\d+\S*) .*?loss:([0-9.eE+-]+)")
+
+
+def _human_steps(s: str) -> int:
+    mult = {"K": 1_000, "M": 1_000_000}
+    return int(float(s[:-1]) * mult[s[-1]]) if s[-1] in mult else int(s)
+
+
+def banner(text: str) -> None:
+    print(f"\n\033[1m==> {text}\033[0m", flush=True)
+
+
+class _QuietTorchcodec:
+    """Hides LeRobot's multi-line "Could not load libtorchcodec ... Falling back to 'pyav'" warning (harmless
+    here: without system FFmpeg, video decoding uses PyAV) from the console; the log file keeps it."""
+
+    def __init__(self):
+        self.inside = False
+
+    def show(self, line: str) -> bool:
+        if "Could not load libtorchcodec" in line:
+            self.inside = True
+        if self.inside:
+            self.inside = "Falling back to 'pyav'" not in line
+            return False
+        return not line.startswith("Map:")
+
+
+def run(cmd: list[str], log: Path | None = None) -> str:
+    """Run a command with its output streaming to the console (and to `log`); fail loudly."""
+    print("$ " + " ".join(shlex.quote(c) for c in cmd), flush=True)
+    out_lines: list[str] = []
+    quiet = _QuietTorchcodec()
+    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1) as proc:
+        with open(log or os.devnull, "w") as logf:
+            for line in proc.stdout:  # type: ignore[union-attr]
+                if quiet.show(line):
+                    sys.stdout.write(line)
+                    sys.stdout.flush()
+                logf.write(line)
+                out_lines.append(line)
+        rc = proc.wait()
+    if rc != 0:
+        tail = "".join(out_lines[-30:])
+        sys.exit(f"\nmain job: `{Path(cmd[0]).name}` failed with exit code {rc}. Its last lines:\n{tail}")
+    return "".join(out_lines)
+
+
+def plot_curve(log_text: str, png: Path) -> Path | None:
+    points = [(_human_steps(m.group(1)), float(m.group(2))) for m in STEP_LINE.finditer(log_text)]
+    if not points:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps, losses = zip(*points, strict=True)
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(steps, losses, marker="o")
+    ax.set(xlabel="training step", ylabel="ε-prediction MSE", yscale="log", title="ddpm_head training loss")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(png, dpi=120)
+    (png.with_suffix(".json")).write_text(json.dumps({"step": list(steps), "loss": list(losses)}))
+    return png
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--task", default="pointmaze_ring", choices=sorted(TASKS), help="a config in configs/ (default: the ring maze)")
+    p.add_argument("--episodes", type=int, default=100, help="demonstrations to record (default 100)")
+    p.add_argument("--steps", type=int, help="training steps (default: the config's)")
+    p.add_argument("--eval-episodes", type=int, default=50, help="evaluation episodes (default 50)")
+    p.add_argument("--data-root", type=Path, default=ROOT / "data", help="where datasets live (default ./data)")
+    p.add_argument("--output-root", type=Path, default=ROOT / "outputs" / "main", help="where runs are written")
+    args = p.parse_args(argv)
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    env_type, env_task = TASKS[args.task]
+    config = ROOT / "configs" / f"{args.task}.json"
+    if not config.is_file():
+        sys.exit(f"main job: no config {config}; the ready tasks are {sorted(TASKS)}.")
+    cfg = json.loads(config.read_text())
+    repo_id = cfg["dataset"]["repo_id"]
+    data = args.data_root / args.task
+    run_dir = args.output_root / f"{args.task}-{time.strftime('%Y%m%d-%H%M%S')}"
+    run_dir.mkdir(parents=True, exist_ok=False)
+    t_start = time.perf_counter()
+    timings = {}
+
+    banner(f"1/3 record {args.episodes} expert demonstrations of {env_task} -> {data}")
+    t0 = time.perf_counter()
+    if (data / "meta" / "info.json").is_file():
+        print(f"reusing the dataset already in {data} (delete it, or pass --data-root, to record anew)")
+    else:
+        run([str(BIN / "ddpm-head-record"), "--task", env_task, "--episodes", str(args.episodes),
+             "--root", str(data), "--repo-id", repo_id], log=run_dir / "record.log")  # fmt: skip
+    timings["record_s"] = time.perf_counter() - t0
+
+    banner(f"2/3 train ddpm_head with lerobot-train ({config.relative_to(ROOT)})")
+    t0 = time.perf_counter()
+    train_dir = run_dir / "train"
+    train_cmd = [str(BIN / "lerobot-train"), f"--config_path={config}", f"--dataset.root={data}", f"--output_dir={train_dir}"]
+    if args.steps:
+        train_cmd += [f"--steps={args.steps}", f"--save_freq={args.steps}"]
+    train_log = run(train_cmd, log=run_dir / "train.log")
+    timings["train_s"] = time.perf_counter() - t0
+    ckpt = train_dir / "checkpoints" / "last" / "pretrained_model"
+    curve = plot_curve(train_log, run_dir / "training_curve.png")
+
+    banner(f"3/3 evaluate with lerobot-eval over {args.eval_episodes} episodes")
+    t0 = time.perf_counter()
+    eval_dir = run_dir / "eval"
+    run([str(BIN / "lerobot-eval"), f"--policy.path={ckpt}", f"--env.type={env_type}", f"--env.task={env_task}",
+         f"--eval.n_episodes={args.eval_episodes}", f"--eval.batch_size={min(10, args.eval_episodes)}",
+         "--policy.device=cpu", f"--output_dir={eval_dir}"], log=run_dir / "eval.log")  # fmt: skip
+    timings["eval_s"] = time.perf_counter() - t0
+    info = json.loads((eval_dir / "eval_info.json").read_text())
+    overall = info["overall"]
+    videos = overall.get("video_paths") or []
+
+    summary = {
+        "task": env_task,
+        "success_rate": overall["pc_success"],
+        "n_episodes": overall["n_episodes"],
+        "checkpoint": str(ckpt),
+        "eval_info": str(eval_dir / "eval_info.json"),
+        "video": videos[0] if videos else None,
+        "training_curve": str(curve) if curve else None,
+        "minutes": {k: round(v / 60, 2) for k, v in timings.items()} | {"total": round((time.perf_counter() - t_start) / 60, 2)},
+    }
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    banner(f"ddpm_head on {env_task}: {overall['pc_success']:.1f}% success over {overall['n_episodes']} episodes")
+    print(f"  checkpoint       {ckpt}")
+    print(f"  evaluation video {summary['video']}")
+    print(f"  training curve   {summary['training_curve']}  (log: {run_dir / 'train.log'})")
+    print(f"  summary          {run_dir / 'summary.json'}")
+    print(f"  time             {summary['minutes']}")
+    print("\nPublish it:   ddpm-head-push " + f"{ckpt} --repo-id <you>/ddpm_head_{args.task} --eval-info {eval_dir}")
+    print(f"Evaluate again: lerobot-eval --policy.path={ckpt} --env.type={env_type} --env.task={env_task} --eval.n_episodes=50")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
