@@ -12,6 +12,7 @@ Every check raises ``ValueError`` naming the field, the offending value and what
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 
 from lerobot.configs import NormalizationMode, PreTrainedConfig
@@ -24,6 +25,8 @@ from lerobot_ddpm_head.schedule import BetaSchedule, PredictionType, TimestepSpa
 NOISE_SCHEDULER_TYPES = ("DDPM", "DDIM")
 DENOISER_TYPES = ("mlp", "unet")
 GUIDANCE_CONDITIONS = ("observation", "goal")
+
+logger = logging.getLogger(__name__)
 
 
 @PreTrainedConfig.register_subclass("ddpm_head")
@@ -129,7 +132,13 @@ class DdpmHeadConfig(PreTrainedConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        self._validate_fields()
+        try:
+            self._validate_fields()
+        except ValueError as e:
+            # On the command line draccus replaces this message by "Couldn't instantiate class DdpmHeadConfig
+            # using the given arguments"; say it on stderr first so that the user sees the field and the fix.
+            logger.error("ddpm_head config error: %s", e)
+            raise
 
     # ---------------------------------------------------------------- validation
     def _validate_fields(self) -> None:

@@ -28,6 +28,7 @@ from torch import Tensor, nn
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 
+from lerobot_ddpm_head import validation
 from lerobot_ddpm_head.configuration_ddpm_head import DdpmHeadConfig
 from lerobot_ddpm_head.denoiser import ConditionalMlp, ConditionalUnet1d, prepare
 from lerobot_ddpm_head.samplers import DdpmVariance, ddim_sample, ddpm_sample
@@ -237,8 +238,12 @@ class DdpmHeadPolicy(PreTrainedPolicy):
     name = "ddpm_head"
 
     def __init__(self, config: DdpmHeadConfig, dataset_stats=None, dataset_meta=None, **kwargs):
+        validation.check_config_type(config)
         super().__init__(config)
         config.validate_features()
+        if dataset_meta is not None:  # lerobot-train's make_policy passes the training dataset's metadata and stats
+            validation.check_dataset_features(config, dataset_meta)
+        validation.check_stats(config, dataset_stats)
         self.config = config
         self.model = DdpmHeadModel(config)
         # The EMA copy is a frozen twin of `model`: saved in the checkpoint, used for sampling, never optimised.
@@ -253,6 +258,14 @@ class DdpmHeadPolicy(PreTrainedPolicy):
         self.reset()
 
     # ------------------------------------------------------------------ LeRobot hooks
+    @classmethod
+    def _load_as_safetensor(cls, model, model_file: str, map_location: str, strict: bool):
+        """LeRobot's loader, but a checkpoint that does not fit fails with one line (LeRobot: strict=False)."""
+        from lerobot.utils.device_utils import resolve_safetensors_device
+
+        validation.load_checked_state_dict(model, model_file, str(resolve_safetensors_device(map_location)))
+        return model
+
     def get_optim_params(self) -> dict:
         return self.model.parameters()
 

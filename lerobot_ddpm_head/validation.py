@@ -1,0 +1,165 @@
+"""Checks of what a user hands ``ddpm_head`` from outside: a dataset's features and stats, a checkpoint.
+
+Each check raises one line naming the problem, the offending value and the fix, before any training
+step runs (LeRobot's own behaviour for these inputs is a size-mismatch traceback from deep inside torch,
+or silently skipping normalisation). Config *fields* are checked in ``DdpmHeadConfig._validate_fields``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping
+from typing import Any
+
+import torch
+from lerobot.configs import NormalizationMode, PreTrainedConfig
+
+logger = logging.getLogger(__name__)
+
+PROCESSOR_FILES = ("policy_preprocessor.json", "policy_postprocessor.json")
+STATS_NEEDED = {NormalizationMode.MIN_MAX: ("min", "max"), NormalizationMode.MEAN_STD: ("mean", "std")}
+
+
+def check_config_type(config: PreTrainedConfig) -> None:
+    """`DdpmHeadPolicy.from_pretrained(<checkpoint of another policy type>)` hands us that type's config."""
+    from lerobot_ddpm_head.configuration_ddpm_head import DdpmHeadConfig
+
+    if not isinstance(config, DdpmHeadConfig):
+        kind = getattr(config, "type", type(config).__name__)
+        raise TypeError(
+            f"ddpm_head got a config of policy type {kind!r} ({type(config).__name__}); that checkpoint is not a "
+            f"ddpm_head checkpoint: load it with lerobot's make_policy / --policy.path (which picks {kind!r}), "
+            "or train ddpm_head with --policy.type=ddpm_head."
+        )
+
+
+def check_dataset_features(config, dataset_meta) -> None:
+    """The dataset's shapes must be the ones the (possibly pretrained) config was built for.
+
+    LeRobot's `make_policy` always takes the action feature from the dataset but keeps a checkpoint's
+    input features, so fine-tuning on a dataset of another shape would otherwise fail at weight loading
+    (action) or at the first forward (images/state) with a bare shape error.
+    """
+    from lerobot.utils.feature_utils import dataset_to_policy_features
+
+    features = dataset_to_policy_features(dataset_meta.features)
+    for key, ft in {**(config.input_features or {}), **(config.output_features or {})}.items():
+        if key not in features:
+            raise ValueError(
+                f"the policy expects the feature {key!r} (shape {tuple(ft.shape)}), which the dataset "
+                f"{getattr(dataset_meta, 'repo_id', '')!r} lacks (it has {sorted(k for k in features if '.' in k or k == 'action')}); "
+                "use a dataset with that feature, map one onto it with --rename_map, or train from scratch with --policy.type=ddpm_head."
+            )
+        if tuple(features[key].shape) != tuple(ft.shape):
+            hint = (
+                "set --policy.resize_shape='[H,W]' when training from scratch, or record the images at the checkpoint's size"
+                if len(ft.shape) == 3
+                else "the checkpoint was trained for another robot/task: train from scratch with --policy.type=ddpm_head"
+            )
+            raise ValueError(
+                f"feature {key!r} is {tuple(features[key].shape)} in the dataset but the policy was built for "
+                f"{tuple(ft.shape)}; {hint}."
+            )
+
+
+def check_stats(config, stats: Mapping[str, Mapping[str, Any]] | None) -> None:
+    """Every normalised feature needs finite stats; LeRobot silently skips a feature whose stats are missing.
+
+    Degenerate ranges (min == max, std == 0) are allowed, with a warning: LeRobot 0.6.1 replaces the zero
+    denominator by eps = 1e-8, so a constant training value maps to -1 (MIN_MAX) and an inference value off by
+    δ to about 2e8·δ. For actions this is harmless (unnormalising gives the constant back).
+    """
+    if stats is None:
+        return
+    features = {**(config.input_features or {}), **(config.output_features or {})}
+    for key, ft in features.items():
+        mode = config.normalization_mapping.get(ft.type.value, NormalizationMode.IDENTITY)
+        needed = STATS_NEEDED.get(mode)
+        if needed is None:
+            continue
+        have = stats.get(key) or {}
+        absent = [s for s in needed if s not in have]
+        if absent:
+            raise ValueError(
+                f"dataset stats lack {absent} for {key!r}, which {mode.value} normalisation needs (LeRobot would "
+                "silently leave it unnormalised); recompute the dataset's stats (meta/stats.json, e.g. "
+                "lerobot.datasets.compute_stats) or set --policy.normalization_mapping to IDENTITY for "
+                f"{ft.type.value}."
+            )
+        values = {s: torch.as_tensor(have[s], dtype=torch.float64) for s in needed}
+        for s, v in values.items():
+            if not bool(torch.isfinite(v).all()):
+                raise ValueError(f"dataset stats '{s}' of {key!r} contain NaN or inf ({v.tolist()}); recompute the dataset's stats.")
+        lo, hi = values[needed[0]], values[needed[1]]
+        if mode is NormalizationMode.MIN_MAX:
+            if bool((lo > hi).any()):
+                raise ValueError(f"dataset stats of {key!r} have min > max ({lo.tolist()} > {hi.tolist()}); recompute the dataset's stats.")
+            flat = (hi - lo) == 0
+        else:
+            if bool((hi < 0).any()):
+                raise ValueError(f"dataset stats of {key!r} have a negative std ({hi.tolist()}); recompute the dataset's stats.")
+            flat = hi == 0
+        if bool(flat.any()) and ft.type.value != "ACTION":
+            dims = torch.nonzero(flat.flatten()).flatten().tolist()
+            logger.warning(
+                "%r is constant in the dataset at dims %s (%s range 0): LeRobot normalises with eps=1e-8 there, so "
+                "any other value at inference becomes huge; drop those dims or make sure they stay constant.",
+                key, dims[:10], mode.value,
+            )
+
+
+def load_checked_state_dict(policy: torch.nn.Module, model_file: str, device: str) -> None:
+    """Load `model_file` into `policy`, refusing shape mismatches and foreign checkpoints with one line.
+
+    A checkpoint trained without EMA (no ``ema_model.*`` tensors) loaded into a config with ``use_ema=true``
+    gets its EMA copy initialised from the loaded weights instead of keeping random ones.
+    """
+    import json
+    from pathlib import Path
+
+    from safetensors.torch import load_file
+
+    folder = Path(model_file).parent
+    saved = folder / "config.json"
+    if saved.is_file():  # name the feature whose shape differs, rather than a tensor deep in the network
+        saved_features = {**json.loads(saved.read_text()).get("input_features", {}),
+                          **json.loads(saved.read_text()).get("output_features", {})}  # fmt: skip
+        for key, ft in {**policy.config.input_features, **policy.config.output_features}.items():
+            if key in saved_features and tuple(saved_features[key]["shape"]) != tuple(ft.shape):
+                raise ValueError(
+                    f"checkpoint {folder} was trained with {key!r} of shape {tuple(saved_features[key]['shape'])} but "
+                    f"this dataset/config has {tuple(ft.shape)}; fine-tune only on data of the same shapes, or train "
+                    "from scratch with --policy.type=ddpm_head."
+                )
+    missing_processors = [n for n in PROCESSOR_FILES if not (folder / n).is_file()]
+    if missing_processors:
+        logger.warning(
+            "checkpoint %s lacks %s, so lerobot-eval / --policy.path cannot normalise its inputs (LeRobot then "
+            "suggests a migration script, which is not the fix): copy them from the lerobot-train checkpoint folder "
+            "(checkpoints/<step>/pretrained_model), or rebuild them with make_ddpm_head_pre_post_processors(config, "
+            "dataset_stats) and save_pretrained(folder).",
+            folder, missing_processors,
+        )
+    loaded = load_file(model_file, device=device)
+    own = policy.state_dict()
+    for key, tensor in loaded.items():
+        if key in own and tuple(own[key].shape) != tuple(tensor.shape):
+            raise ValueError(
+                f"checkpoint {model_file} does not fit this config: {key!r} is {tuple(tensor.shape)} in the "
+                f"checkpoint but {tuple(own[key].shape)} here (a different action/state/image dimension or network "
+                "size than it was trained with); use the checkpoint's own config, or train from scratch."
+            )
+    online = [k for k in own if not k.startswith("ema_model.") and k != "ema_step"]
+    missing = [k for k in online if k not in loaded]
+    unexpected = [k for k in loaded if k not in own and not k.startswith("ema_model.")]
+    if missing or unexpected:
+        raise ValueError(
+            f"checkpoint {model_file} is not a ddpm_head checkpoint of this architecture: {len(missing)} tensors "
+            f"missing (e.g. {missing[:2]}), {len(unexpected)} unexpected (e.g. {unexpected[:2]}); "
+            "check --policy.path and that config.json belongs to these weights."
+        )
+    policy.load_state_dict(loaded, strict=False)
+    ema = getattr(policy, "ema_model", None)
+    if ema is not None and not any(k.startswith("ema_model.") for k in loaded):
+        logger.warning("checkpoint %s has no EMA weights; the EMA starts from the loaded weights.", model_file)
+        ema.load_state_dict(policy.model.state_dict())
