@@ -1,0 +1,191 @@
+"""Latency of one action chunk: ddpm_head against LeRobot's `diffusion`, side by side in one process.
+
+Every row samples one chunk (batch 1) from the same observation with `predict_action_chunk`, timed as the
+median of --calls calls after --warmup calls; the peers run one after the other, in one process, with the
+same torch thread count. A second table splits a chunk into its denoiser calls:
+ratio = chunk latency / (steps × one denoiser call), which is 1 when the sampler adds nothing.
+
+    python scripts/benchmark_latency.py                 # writes benchmarks/latency.json and .png
+    python scripts/benchmark_latency.py --quick         # fewer calls, skips LeRobot's 250M-parameter default
+
+The observation/action sizes are the ring maze's (state 4, goal 2, action 2); no dataset is needed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def features():
+    from lerobot.configs.types import FeatureType, PolicyFeature
+
+    inputs = {
+        "observation.state": PolicyFeature(FeatureType.STATE, (4,)),
+        "observation.environment_state": PolicyFeature(FeatureType.ENV, (2,)),
+    }
+    return inputs, {"action": PolicyFeature(FeatureType.ACTION, (2,))}
+
+
+def make_ours(**kw):
+    from lerobot_ddpm_head.configuration_ddpm_head import DdpmHeadConfig
+    from lerobot_ddpm_head.modeling_ddpm_head import DdpmHeadPolicy
+
+    inputs, outputs = features()
+    return DdpmHeadPolicy(DdpmHeadConfig(device="cpu", input_features=inputs, output_features=outputs, **kw)).eval()
+
+
+def make_lerobot_diffusion(**kw):
+    from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
+    from lerobot.policies.diffusion.modeling_diffusion import DiffusionPolicy
+
+    inputs, outputs = features()
+    cfg = DiffusionConfig(device="cpu", input_features=inputs, output_features=outputs, **kw)
+    return DiffusionPolicy(cfg).eval()
+
+
+def obs_batch(n_obs_steps: int) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(0)
+    return {
+        "observation.state": torch.randn(1, n_obs_steps, 4, generator=g),
+        "observation.environment_state": torch.randn(1, n_obs_steps, 2, generator=g),
+    }
+
+
+def median_ms(fn, calls: int, warmup: int) -> float:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(calls):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times) * 1e3
+
+
+def chunk_ms(policy, calls, warmup) -> float:
+    batch = obs_batch(policy.config.n_obs_steps)
+    policy.reset()
+
+    @torch.inference_mode()
+    def once():
+        policy.predict_action_chunk(batch)
+
+    return median_ms(once, calls, warmup)
+
+
+def denoiser_call_ms(policy, calls, warmup) -> float:
+    """One network evaluation at batch 1, as the sampler makes it."""
+    cfg = policy.config
+    x = torch.randn(1, cfg.horizon, 2)
+    t = torch.tensor([10])
+    if hasattr(policy, "inference_model"):  # ours: the trunk, with the conditioning precomputed per chunk
+        from lerobot_ddpm_head.denoiser import prepare
+
+        model = policy.inference_model
+        cond = model.encoder(obs_batch(cfg.n_obs_steps))
+        denoise = prepare(model.denoiser, cond, torch.tensor([10]))
+        fn = lambda: denoise(x, t)  # noqa: E731
+    else:
+        unet = policy.diffusion.unet
+        cond = torch.randn(1, (4 + 2) * cfg.n_obs_steps)
+        fn = lambda: unet(x, t, global_cond=cond)  # noqa: E731
+    with torch.inference_mode():
+        return median_ms(fn, calls, warmup)
+
+
+def n_params(policy) -> int:
+    model = policy.model if hasattr(policy, "model") else policy.diffusion
+    return sum(p.numel() for p in model.parameters())
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--calls", type=int, default=50)
+    p.add_argument("--warmup", type=int, default=5)
+    p.add_argument("--quick", action="store_true", help="10 calls; skip LeRobot diffusion's default 250M U-Net")
+    p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "latency.json")
+    args = p.parse_args(argv)
+    calls, warmup = (10, 2) if args.quick else (args.calls, args.warmup)
+    torch.manual_seed(0)
+    rows = []
+
+    def add(name, policy, sampler, steps, note="", n_calls=calls):
+        ms = chunk_ms(policy, n_calls, warmup)
+        call = denoiser_call_ms(policy, n_calls * 2, warmup)
+        row = {"policy": name, "sampler": sampler, "steps": steps, "chunk_ms": round(ms, 3), "denoiser_call_ms": round(call, 4),
+               "chunk_over_steps_x_call": round(ms / (steps * call), 3), "params": n_params(policy), "note": note}  # fmt: skip
+        rows.append(row)
+        print(f"{name:<38} {sampler:<5} {steps:>4} steps  chunk {ms:9.2f} ms   call {call:7.3f} ms   "
+              f"ratio {row['chunk_over_steps_x_call']:.2f}   {row['params'] / 1e6:7.2f} M params", flush=True)  # fmt: skip
+
+    same = dict(horizon=16, n_obs_steps=2, n_action_steps=8, down_dims=(64, 128, 256))
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {platform.processor() or platform.machine()}")
+    add("ddpm_head default (MLP)", make_ours(), "DDIM", 10, "the shipped default")
+    for sched, steps in (("DDIM", 10), ("DDPM", 100)):
+        ours = make_ours(denoiser_type="unet", noise_scheduler_type=sched, num_inference_steps=steps, **same)
+        theirs = make_lerobot_diffusion(noise_scheduler_type=sched, num_inference_steps=steps, **same)
+        add("ddpm_head U-Net (64,128,256)", ours, sched, steps, "same size as the LeRobot row below")
+        add("lerobot diffusion (64,128,256)", theirs, sched, steps, "same size, horizon, steps")
+    if not args.quick:
+        theirs = make_lerobot_diffusion(noise_scheduler_type="DDIM", num_inference_steps=10, horizon=16, n_action_steps=8)
+        add("lerobot diffusion default (512,1024,2048)", theirs, "DDIM", 10, "its default U-Net", n_calls=5)
+        del theirs
+
+    # the sampler axis of the default head
+    axis = []
+    for sched, steps in (("DDPM", 100), ("DDIM", 50), ("DDIM", 20), ("DDIM", 10), ("DDIM", 5), ("DDIM", 2), ("DDIM", 1)):
+        ms = chunk_ms(make_ours(noise_scheduler_type=sched, num_inference_steps=steps), calls, warmup)
+        axis.append({"sampler": sched, "steps": steps, "chunk_ms": round(ms, 3)})
+        print(f"  ddpm_head default, {sched}-{steps}: {ms:.2f} ms")
+
+    pairs = {}
+    for r in rows:
+        if "(64,128,256)" in r["policy"]:
+            pairs.setdefault((r["sampler"], r["steps"]), {})["ours" if "ddpm_head" in r["policy"] else "lerobot"] = r["chunk_ms"]
+    ratios = {f"{s}-{n}": round(v["ours"] / v["lerobot"], 3) for (s, n), v in pairs.items() if len(v) == 2}
+    print("latency ratio ddpm_head / lerobot diffusion at the same size:", ratios)
+
+    import lerobot
+
+    result = {
+        "command": "python scripts/benchmark_latency.py" + (" --quick" if args.quick else ""),
+        "machine": {"processor": platform.processor() or platform.machine(), "cpus": torch.get_num_threads(),
+                    "torch": torch.__version__, "lerobot": lerobot.__version__, "python": platform.python_version()},  # fmt: skip
+        "calls": calls,
+        "rows": rows,
+        "sampler_axis": axis,
+        "ratio_same_size": ratios,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2))
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(6, 3.5))
+        labels = [f"{a['sampler']}-{a['steps']}" for a in axis]
+        ax.bar(labels, [a["chunk_ms"] for a in axis])
+        ax.axhline(30, color="r", ls="--", lw=1, label="30 ms control budget")
+        ax.set(ylabel="ms per action chunk (median)", title="ddpm_head default: chunk latency vs sampler steps (CPU)")
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(args.out.with_suffix(".png"), dpi=120)
+    except ImportError:
+        pass
+    print(f"saved {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
