@@ -163,8 +163,14 @@ class DdpmHeadModel(nn.Module):
         return denoise
 
     # ------------------------------------------------------------------ training
-    def compute_loss(self, batch: dict[str, Tensor], reduction: str = "mean") -> tuple[Tensor, dict]:
-        """L = E_{x_0, t, ε} ||target - ε_θ(sqrt(ᾱ_t) x_0 + sqrt(1 - ᾱ_t) ε, t, c)||² (DDPM eq. 14)."""
+    def compute_loss(
+        self, batch: dict[str, Tensor], reduction: str = "mean", generator: torch.Generator | None = None
+    ) -> tuple[Tensor, dict]:
+        """L = E_{x_0, t, ε} ||target - ε_θ(sqrt(ᾱ_t) x_0 + sqrt(1 - ᾱ_t) ε, t, c)||² (DDPM eq. 14).
+
+        t, ε and the condition-dropout coin are drawn from `generator` (a CPU generator), or from the
+        global RNG when it is None.
+        """
         x0 = batch[ACTION]  # (B, horizon, A)
         B = x0.shape[0]
         if x0.shape[1] != self.config.horizon:
@@ -176,10 +182,10 @@ class DdpmHeadModel(nn.Module):
         p = self.config.condition_dropout_prob
         dropped = torch.zeros(B, dtype=torch.bool, device=x0.device)
         if self.training and p > 0:
-            dropped = torch.rand(B, device=x0.device) < p
+            dropped = (torch.rand(B, generator=generator) < p).to(x0.device)
             cond = self.drop_condition(cond, dropped)
-        eps = torch.randn_like(x0)
-        t = torch.randint(0, len(self.schedule), (B,), device=x0.device)
+        eps = torch.randn(x0.shape, generator=generator, dtype=x0.dtype).to(x0.device)
+        t = torch.randint(0, len(self.schedule), (B,), generator=generator).to(x0.device)
         x_t = self.schedule.q_sample(x0, t, eps)
         out = self.denoiser(x_t, t, cond)
         target = self.schedule.training_target(x0, eps, t, self.prediction_type)
@@ -252,6 +258,13 @@ class DdpmHeadPolicy(PreTrainedPolicy):
             self.ema_model = copy.deepcopy(self.model).requires_grad_(False)
             self.ema_model.config = config  # share the config: sampler overrides must reach both
         self.register_buffer("ema_step", torch.zeros((), dtype=torch.long))
+        # The training noise (t, ε, dropout) comes from the policy's own generator, whose state is saved in
+        # the checkpoint: LeRobot's --resume restores the global RNG but then draws from it (a new DataLoader
+        # iterator takes its base seed from it), which would shift every later draw. Seeded from the global
+        # seed at construction, so `--seed` still decides everything.
+        seed_gen = torch.Generator().manual_seed(torch.initial_seed())
+        self.register_buffer("train_rng_state", seed_gen.get_state())
+        self._train_generator: torch.Generator | None = None
         self._obs_keys = [
             k for k in (OBS_STATE, OBS_ENV_STATE, *config.image_features) if k in (config.input_features or {})
         ]
@@ -312,7 +325,26 @@ class DdpmHeadPolicy(PreTrainedPolicy):
     def forward(self, batch: dict[str, Tensor], reduction: str = "mean") -> tuple[Tensor, dict]:
         """Training loss on a batch (see the module docstring for shapes); the batch is not modified."""
         batch = self._with_history_axis(batch)
-        return self.model.compute_loss(batch, reduction=reduction)
+        gen = self._training_generator()
+        out = self.model.compute_loss(batch, reduction=reduction, generator=gen)
+        self.train_rng_state.copy_(gen.get_state())  # saved with the weights: resume continues the stream
+        return out
+
+    def _training_generator(self) -> torch.Generator:
+        """The generator of the training noise, restored from `train_rng_state` on first use.
+
+        Under DDP every rank starts from rank 0's state (buffers are broadcast), so ranks > 0 re-seed from
+        it and their rank: the ranks draw different noise, reproducibly.
+        """
+        if self._train_generator is None:
+            gen = torch.Generator()
+            gen.set_state(self.train_rng_state.detach().cpu())
+            if torch.distributed.is_available() and torch.distributed.is_initialized():
+                rank = torch.distributed.get_rank()
+                if rank > 0:
+                    gen.manual_seed(int(torch.randint(2**62, (1,), generator=gen)) + rank)
+            self._train_generator = gen
+        return self._train_generator
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None, **kwargs) -> Tensor:

@@ -149,7 +149,7 @@ def load_checked_state_dict(policy: torch.nn.Module, model_file: str, device: st
                 f"checkpoint but {tuple(own[key].shape)} here (a different action/state/image dimension or network "
                 "size than it was trained with); use the checkpoint's own config, or train from scratch."
             )
-    online = [k for k in own if not k.startswith("ema_model.") and k != "ema_step"]
+    online = [k for k in own if not k.startswith("ema_model.") and k not in ("ema_step", "train_rng_state")]
     missing = [k for k in online if k not in loaded]
     unexpected = [k for k in loaded if k not in own and not k.startswith("ema_model.")]
     if missing or unexpected:

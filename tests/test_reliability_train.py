@@ -6,7 +6,6 @@ Every run here is a subprocess on the tiny toy dataset, a few steps long (the su
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -90,13 +89,16 @@ def test_killed_run_resumes_to_the_same_weights_and_same_seed_is_deterministic(t
         pytest.xfail(f"after lerobot-train --resume {len(diff)} of {len(a)} tensors differ from the uninterrupted run")
 
 
-@pytest.mark.xfail(reason="`accelerate launch --cpu --num_processes 2` runs lerobot-train as ONE process here "
-                   "(log: 'Effective batch size: 8 x 1 = 8'); multi-CPU launch not yet found (docs/reliability.md)")
-def test_accelerate_ddp_on_cpu_with_two_processes(toy_dataset, tmp_path):
-    accelerate = shutil.which("accelerate", path=str(BIN)) or str(BIN / "accelerate")
+def test_ddp_on_cpu_with_two_processes(toy_dataset, tmp_path):
+    """DDP through LeRobot's own engine: accelerate's Accelerator, launched with torchrun (gloo on CPU).
+
+    (`accelerate launch --cpu --num_processes 2` starts ONE process with accelerate 1.16: its simple launcher
+    only spreads CPU processes with --mpirun; under torchrun the Accelerator sees WORLD_SIZE=2 and picks
+    MULTI_CPU with gloo. On GPUs the same script runs with `accelerate launch --multi_gpu --num_processes N`.)
+    """
     out_dir = tmp_path / "ddp"
-    cmd = [accelerate, "launch", "--cpu", "--num_processes", "2", "--num_machines", "1", "--mixed_precision", "no",
-           "--dynamo_backend", "no", str(BIN / "lerobot-train"),
+    cmd = [str(BIN / "torchrun"), "--nproc_per_node=2", "--master_port=0", "--rdzv_backend=c10d",
+           "--rdzv_endpoint=localhost:0", str(BIN / "lerobot-train"),
            *train_args(*toy_dataset, out_dir, 4, "--policy.ema_decay=0.0")]  # fmt: skip
     out = run(cmd, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
