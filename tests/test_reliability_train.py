@@ -84,9 +84,11 @@ def test_killed_run_resumes_to_the_same_weights_and_same_seed_is_deterministic(t
     assert int(b["ema_step"]) == steps
     assert any(k.startswith("ema_model.") for k in b)
     assert a.keys() == b.keys()
+    # Bit-equal to the uninterrupted run, online and EMA weights alike. (This holds because the training noise
+    # comes from the policy's checkpointed generator: LeRobot restores the global RNG on resume but a new
+    # DataLoader iterator then draws its base seed from it, which shifted every later global draw.)
     diff = [k for k in a if not (a[k] == b[k]).all()]
-    if diff:  # in-process save -> from_pretrained -> continue is bit-exact; through lerobot-train --resume it is not (open)
-        pytest.xfail(f"after lerobot-train --resume {len(diff)} of {len(a)} tensors differ from the uninterrupted run")
+    assert not diff, f"after lerobot-train --resume {len(diff)} of {len(a)} tensors differ from the uninterrupted run"
 
 
 def test_ddp_on_cpu_with_two_processes(toy_dataset, tmp_path):
