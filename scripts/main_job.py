@@ -4,7 +4,7 @@ Run it through `bash scripts/main.sh` (which sets up the venv first). Every step
 (`ddpm-head-record`, `lerobot-train`, `lerobot-eval`), printed before it runs, so the same can be done by hand.
 
     python scripts/main_job.py                        # the default task: the two-route ring maze
-    python scripts/main_job.py --task fetch_reach     # any config in configs/
+    python scripts/main_job.py --task FetchReach-v4   # any config in configs/
     python scripts/main_job.py --steps 500 --episodes 20 --eval-episodes 10   # a quicker look
 
 Nothing the user already has is overwritten: a dataset already in data/<task> is reused, and each run
@@ -26,14 +26,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
 
-# task name (configs/<name>.json) -> (env type, env task) for recording and evaluation
-TASKS = {
-    "pointmaze_ring": ("pointmaze", "PointMaze_Ring-v3"),
-    "pointmaze_medium": ("pointmaze", "PointMaze_Medium-v3"),
-    "fetch_reach": ("fetch", "FetchReach-v4"),
-    "fetch_push": ("fetch", "FetchPush-v4"),
-    "fetch_pick_and_place": ("fetch", "FetchPickAndPlace-v4"),
-}
+# the ready tasks: one lerobot-train config each, configs/<task>.json, naming its dataset and env
+TASKS = sorted(p.stem for p in (ROOT / "configs").glob("*.json"))
+DEFAULT_TASK = "PointMaze_Ring-v3"
 STEP_LINE = re.compile(r"step:(\d+\S*) .*?loss:([0-9.eE+-]+)")
 
 
@@ -104,7 +99,7 @@ def plot_curve(log_text: str, png: Path) -> Path | None:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--task", default="pointmaze_ring", choices=sorted(TASKS), help="a config in configs/ (default: the ring maze)")
+    p.add_argument("--task", default=DEFAULT_TASK, choices=TASKS, help=f"a config in configs/ (default: {DEFAULT_TASK}, the two-route ring maze)")
     p.add_argument("--episodes", type=int, default=100, help="demonstrations to record (default 100)")
     p.add_argument("--steps", type=int, help="training steps (default: the config's)")
     p.add_argument("--eval-episodes", type=int, default=50, help="evaluation episodes (default 50)")
@@ -113,13 +108,11 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
 
     os.environ.setdefault("MUJOCO_GL", "egl")
-    env_type, env_task = TASKS[args.task]
     config = ROOT / "configs" / f"{args.task}.json"
-    if not config.is_file():
-        sys.exit(f"main job: no config {config}; the ready tasks are {sorted(TASKS)}.")
     cfg = json.loads(config.read_text())
+    env_type, env_task = cfg["env"]["type"], cfg["env"]["task"]
     repo_id = cfg["dataset"]["repo_id"]
-    data = args.data_root / args.task
+    data = args.data_root / repo_id.split("/")[-1]
     run_dir = args.output_root / f"{args.task}-{time.strftime('%Y%m%d-%H%M%S')}"
     run_dir.mkdir(parents=True, exist_ok=False)
     t_start = time.perf_counter()
@@ -173,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  training curve   {summary['training_curve']}  (log: {run_dir / 'train.log'})")
     print(f"  summary          {run_dir / 'summary.json'}")
     print(f"  time             {summary['minutes']}")
-    print("\nPublish it:   ddpm-head-push " + f"{ckpt} --repo-id <you>/ddpm_head_{args.task} --eval-info {eval_dir}")
+    print("\nPublish it:     ddpm-head-push " + f"{ckpt} --repo-id <you>/ddpm_head_{repo_id.split('/')[-1]} --eval-info {eval_dir}")
     print(f"Evaluate again: lerobot-eval --policy.path={ckpt} --env.type={env_type} --env.task={env_task} --eval.n_episodes=50")
     return 0
 

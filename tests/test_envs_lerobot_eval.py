@@ -1,4 +1,4 @@
-"""`lerobot-eval --env.type=pointmaze ...` on our env with LeRobot's own (untrained) ACT policy."""
+"""`lerobot-eval --env.type=pointmaze|fetch ...` on our envs with LeRobot's own (untrained) ACT policy."""
 
 import json
 import os
@@ -13,7 +13,8 @@ import pytest
 
 
 @pytest.mark.slow
-def test_lerobot_eval_runs_on_our_env(tmp_path):
+@pytest.mark.parametrize("env_type,task", [("pointmaze", "PointMaze_Ring-v3"), ("fetch", "FetchPush-v4")])
+def test_lerobot_eval_runs_on_our_env(tmp_path, env_type, task):
     from lerobot.configs.types import FeatureType
     from lerobot.utils.feature_utils import dataset_to_policy_features
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -23,7 +24,7 @@ def test_lerobot_eval_runs_on_our_env(tmp_path):
 
     from lerobot_ddpm_head.recording.recorder import record_dataset
 
-    record_dataset("PointMaze_Ring-v3", n_episodes=2, root=tmp_path / "ds", repo_id="t/ring", progress=False)
+    record_dataset(task, n_episodes=2, root=tmp_path / "ds", repo_id="t/ring", progress=False)
     ds = LeRobotDataset("t/ring", root=tmp_path / "ds")
     feats = dataset_to_policy_features(ds.meta.features)
     cfg = ACTConfig(input_features={k: f for k, f in feats.items() if f.type is not FeatureType.ACTION},
@@ -37,7 +38,7 @@ def test_lerobot_eval_runs_on_our_env(tmp_path):
     pre.save_pretrained(out)
     post.save_pretrained(out)
     res = subprocess.run([str(Path(sys.executable).parent / "lerobot-eval"), f"--policy.path={out}",
-                          "--env.type=pointmaze", "--env.task=PointMaze_Ring-v3", "--env.episode_length=40",
+                          f"--env.type={env_type}", f"--env.task={task}", "--env.episode_length=40",
                           "--eval.n_episodes=2", "--eval.batch_size=1", "--policy.device=cpu",
                           f"--output_dir={tmp_path / 'eval'}"],
                          capture_output=True, text=True, timeout=300, env={**os.environ})
