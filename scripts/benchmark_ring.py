@@ -159,6 +159,7 @@ def main(argv=None) -> int:
     p.add_argument("--demos", type=int, default=100)
     p.add_argument("--episodes", type=int, default=50)
     p.add_argument("--chunks", type=int, default=100)
+    p.add_argument("--sampler-axis", action="store_true", help="also sweep ddpm_head's sampler (DDPM-100, DDIM-50..1)")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "ring.json")
     args = p.parse_args(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -193,6 +194,17 @@ def main(argv=None) -> int:
         rows.append(row)
         chunks[name] = sample_chunks(policy, pre, post, start_obs, args.chunks)
         print(json.dumps(row), flush=True)
+        if name == "ddpm_head" and args.sampler_axis:
+            axis = []
+            for sched, steps in (("DDPM", 100), ("DDIM", 50), ("DDIM", 20), ("DDIM", 10), ("DDIM", 5), ("DDIM", 2), ("DDIM", 1)):
+                policy.config.noise_scheduler_type, policy.config.num_inference_steps = sched, steps
+                eps = [rollout(policy, pre, post, env, seed) for seed in range(args.episodes)]
+                point = {"sampler": sched, "steps": steps, "success": sum(e["success"] for e in eps) / len(eps),
+                         "left": sum(e["route"] == "left" for e in eps), "right": sum(e["route"] == "right" for e in eps),
+                         "chunk_latency_ms": round(chunk_latency_ms(policy, pre, start_obs), 3)}  # fmt: skip
+                axis.append(point)
+                print(json.dumps(point), flush=True)
+            row["sampler_axis"] = axis
     env.close()
 
     import lerobot
@@ -208,6 +220,9 @@ def main(argv=None) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))
     plot(chunks, rows, args.out.with_name("ring_chunks.png"))
+    axis = next((r["sampler_axis"] for r in rows if "sampler_axis" in r), None)
+    if axis:
+        plot_axis(axis, args.out.with_name("ring_sampler_axis.png"))
     print(f"saved {args.out}")
     return 0
 
@@ -230,6 +245,25 @@ def plot(chunks: dict, rows: list, png: Path) -> None:
         ax.set_xlabel("Σ action x")
     axes[0][0].set_ylabel("Σ action y")
     fig.suptitle(f"{len(next(iter(chunks.values())))} chunks sampled from the same start observation (ring maze)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(png, dpi=120)
+
+
+def plot_axis(axis: list, png: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = [f"{a['sampler']}-{a['steps']}" for a in axis]
+    fig, ax1 = plt.subplots(figsize=(6.5, 3.5))
+    ax1.bar(labels, [100 * a["success"] for a in axis], color="tab:blue", alpha=0.7)
+    ax1.set_ylabel("success (%)", color="tab:blue")
+    ax2 = ax1.twinx()
+    ax2.plot(labels, [a["chunk_latency_ms"] for a in axis], "o-", color="tab:red")
+    ax2.set_ylabel("ms per chunk (median)", color="tab:red")
+    ax2.set_yscale("log")
+    ax1.set_title("ddpm_head on the ring maze: success and latency vs sampler steps (same weights)", fontsize=9)
     fig.tight_layout()
     fig.savefig(png, dpi=120)
 
