@@ -119,6 +119,9 @@ class DdpmHeadConfig(PreTrainedConfig):
 
     # ---------------------------------------------------------------- loss
     do_mask_loss_for_padding: bool = False
+    # (t, ε) draws per loaded sample and step: more diffusion training per sample at the cost of network
+    # time only. On a CPU, LeRobot's dataset loading (~3-7 ms a sample) dominates a step of the MLP head.
+    noise_samples_per_item: int = 4
 
     # ---------------------------------------------------------------- training presets
     optimizer_lr: float = 1e-3
@@ -147,7 +150,7 @@ class DdpmHeadConfig(PreTrainedConfig):
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"`{name}`={value!r} must be a positive integer.")
 
-        for name in ("n_obs_steps", "horizon", "n_action_steps", "num_train_timesteps"):
+        for name in ("n_obs_steps", "horizon", "n_action_steps", "num_train_timesteps", "noise_samples_per_item"):
             positive(name)
         BetaSchedule.parse(self.beta_schedule)
         PredictionType.parse(self.prediction_type)

@@ -179,22 +179,29 @@ class DdpmHeadModel(nn.Module):
                 "LeRobot's dataset builds chunks from the policy's action_delta_indices, so build the dataset from this config."
             )
         cond = self.encoder(batch)  # (B, cond_dim)
+        # K (t, ε) draws per loaded sample: training on a CPU is bound by LeRobot's per-sample data loading,
+        # while K more noise levels per sample cost only network time (the image encoder still runs once).
+        K = self.config.noise_samples_per_item
+        x0 = x0.repeat_interleave(K, dim=0)  # (B K, horizon, A)
+        cond = cond.repeat_interleave(K, dim=0)  # (B K, cond_dim)
         p = self.config.condition_dropout_prob
-        dropped = torch.zeros(B, dtype=torch.bool, device=x0.device)
+        dropped = torch.zeros(B * K, dtype=torch.bool, device=x0.device)
         if self.training and p > 0:
-            dropped = (torch.rand(B, generator=generator) < p).to(x0.device)
+            dropped = (torch.rand(B * K, generator=generator) < p).to(x0.device)
             cond = self.drop_condition(cond, dropped)
         eps = torch.randn(x0.shape, generator=generator, dtype=x0.dtype).to(x0.device)
-        t = torch.randint(0, len(self.schedule), (B,), generator=generator).to(x0.device)
+        t = torch.randint(0, len(self.schedule), (B * K,), generator=generator).to(x0.device)
         x_t = self.schedule.q_sample(x0, t, eps)
         out = self.denoiser(x_t, t, cond)
         target = self.schedule.training_target(x0, eps, t, self.prediction_type)
-        loss = F.mse_loss(out, target, reduction="none")  # (B, horizon, A)
+        loss = F.mse_loss(out, target, reduction="none")  # (B K, horizon, A)
         if self.config.do_mask_loss_for_padding and "action_is_pad" in batch:
-            valid = (~batch["action_is_pad"]).unsqueeze(-1).to(loss.dtype)  # (B, horizon, 1)
-            per_sample = (loss * valid).sum((1, 2)) / (valid.sum((1, 2)) * loss.shape[-1]).clamp_min(1)
+            pad = batch["action_is_pad"].repeat_interleave(K, dim=0)
+            valid = (~pad).unsqueeze(-1).to(loss.dtype)  # (B K, horizon, 1)
+            per_draw = (loss * valid).sum((1, 2)) / (valid.sum((1, 2)) * loss.shape[-1]).clamp_min(1)
         else:
-            per_sample = loss.mean((1, 2))  # (B,)
+            per_draw = loss.mean((1, 2))  # (B K,)
+        per_sample = per_draw.view(B, K).mean(1)  # (B,): the loss of each loaded sample, averaged over its draws
         with torch.no_grad():
             pred_x0, _ = self.schedule.split(out, x_t, t, self.prediction_type)
             info = {

@@ -108,6 +108,9 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
 
     os.environ.setdefault("MUJOCO_GL", "egl")
+    # One torch thread per process: lerobot-train's DataLoader workers already fill the cores, and a 2-thread
+    # OpenMP pool on an oversubscribed 2-core machine stalls at every barrier (measured: 13 ms vs >400 ms a step).
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
     config = ROOT / "configs" / f"{args.task}.json"
     cfg = json.loads(config.read_text())
     env_type, env_task = cfg["env"]["type"], cfg["env"]["task"]
