@@ -68,6 +68,7 @@ def make_config(**overrides):
         mlp_hidden_dim=64,
         mlp_num_blocks=2,
         diffusion_step_embed_dim=32,
+        noise_samples_per_item=1,
     )
     kw.update(overrides)
     return DdpmHeadConfig(**kw)

@@ -199,3 +199,15 @@ def test_precomputed_conditioning_is_exactly_the_plain_forward(denoiser_type):
         tt = torch.full((3,), t)
         # (n·B-row and B-row matrix products may round differently in the last bits)
         torch.testing.assert_close(denoise(x, tt), net(x, tt, cond), atol=1e-5, rtol=1e-4)
+
+
+def test_several_noise_draws_per_loaded_sample():
+    """noise_samples_per_item=K trains on K (t, ε) draws of every sample: K·B rows through the network, one
+    loss per loaded sample."""
+    cfg = make_config(noise_samples_per_item=3)
+    policy = DdpmHeadPolicy(cfg)
+    rows = []
+    inner = policy.model.denoiser.forward
+    policy.model.denoiser.forward = lambda x, t, c: rows.append(x.shape[0]) or inner(x, t, c)
+    per_sample, _ = policy.forward(make_batch(cfg, batch_size=5), reduction="none")
+    assert rows == [15] and per_sample.shape == (5,)
