@@ -204,6 +204,8 @@ class DdpmHeadModel(nn.Module):
         per_sample = per_draw.view(B, K).mean(1)  # (B,): the loss of each loaded sample, averaged over its draws
         with torch.no_grad():
             pred_x0, _ = self.schedule.split(out, x_t, t, self.prediction_type)
+            if self.config.clip_sample:  # as the sampler uses it: near ᾱ ≈ 0, x̂_0 = (x_t - s ε̂)/a explodes
+                pred_x0 = pred_x0.clamp(-self.config.clip_sample_range, self.config.clip_sample_range)
             info = {
                 f"{self.prediction_type.value}_mse": float(per_sample.mean()),
                 "pred_x0_mse": float(F.mse_loss(pred_x0, x0)),
