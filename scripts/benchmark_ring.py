@@ -48,6 +48,17 @@ PEERS = {
         "--policy.type=act", "--policy.chunk_size=16", "--policy.n_action_steps=8", "--policy.use_vae=false",
         "--policy.pretrained_backbone_weights=null",
     ],
+    # ACT's default transformer (dim 512, ~50 M parameters) takes ~2.5 s a step on this 2-core CPU; these
+    # are the same policies at a size that trains within the budget (dim 128, feed-forward 512).
+    "act_small": [
+        "--policy.type=act", "--policy.chunk_size=16", "--policy.n_action_steps=8", "--policy.dim_model=128",
+        "--policy.n_heads=4", "--policy.dim_feedforward=512", "--policy.pretrained_backbone_weights=null",
+    ],
+    "act_small_no_vae": [
+        "--policy.type=act", "--policy.chunk_size=16", "--policy.n_action_steps=8", "--policy.dim_model=128",
+        "--policy.n_heads=4", "--policy.dim_feedforward=512", "--policy.use_vae=false",
+        "--policy.pretrained_backbone_weights=null",
+    ],
 }  # fmt: skip
 
 
