@@ -143,8 +143,7 @@ class NoiseSchedule(nn.Module):
             timesteps = torch.arange(len(ab))
         ab_prev = torch.cat([torch.ones(1, dtype=torch.float64), ab[:-1]])  # ᾱ_{-1} := 1
         betas = 1 - ab / ab_prev  # exact for the training schedule; the respaced betas otherwise
-        # Posterior q(x_{i-1} | x_i, x_0) = N(coef_x0 x_0 + coef_xt x_i, β̃_i I)          (DDPM eqs. 6-7)
-        posterior_variance = betas * (1 - ab_prev) / (1 - ab)
+        # (the posterior q(x_{i-1} | x_i, x_0) of a step is computed by the samplers from ab64/ab_prev64)
 
         f32 = {
             "alphas_cumprod": ab,
@@ -153,9 +152,6 @@ class NoiseSchedule(nn.Module):
             "alphas": 1 - betas,
             "sqrt_alphas_cumprod": ab.sqrt(),
             "sqrt_one_minus_alphas_cumprod": (1 - ab).sqrt(),
-            "posterior_variance": posterior_variance,
-            "posterior_coef_x0": betas * ab_prev.sqrt() / (1 - ab),
-            "posterior_coef_xt": (1 - ab_prev) * (1 - betas).sqrt() / (1 - ab),
         }
         for name, value in f32.items():
             self.register_buffer(name, value.to(torch.float32), persistent=False)
