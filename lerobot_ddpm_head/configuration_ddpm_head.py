@@ -98,7 +98,10 @@ class DdpmHeadConfig(PreTrainedConfig):
     beta_schedule: str = "squaredcos_cap_v2"
     beta_start: float = 0.0001
     beta_end: float = 0.02
-    prediction_type: str = "epsilon"
+    # What the network outputs. "sample" (x_0) by default: with the MLP head on Fetch Push/PickAndPlace demos,
+    # same data, budget and sampler, x_0-prediction reached 78-96 % success where "epsilon" (the DDPM paper's
+    # and LeRobot diffusion's choice) and "v_prediction" stayed at 16-32 % (docs/configs_results.md).
+    prediction_type: str = "sample"
     clip_sample: bool = True
     clip_sample_range: float = 1.0
     # None: every training timestep (LeRobot's convention).

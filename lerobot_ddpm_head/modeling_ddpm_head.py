@@ -94,7 +94,8 @@ class ObservationEncoder(nn.Module):
 
 
 class DdpmHeadModel(nn.Module):
-    """ε_θ(x_t, t, c) with its observation encoder, learned null condition and noise schedule."""
+    """The denoiser f_θ(x_t, t, c) (an ε, x_0 or v predictor) with its observation encoder, learned null
+    condition and noise schedule."""
 
     def __init__(self, config: DdpmHeadConfig):
         super().__init__()
@@ -166,7 +167,7 @@ class DdpmHeadModel(nn.Module):
     def compute_loss(
         self, batch: dict[str, Tensor], reduction: str = "mean", generator: torch.Generator | None = None
     ) -> tuple[Tensor, dict]:
-        """L = E_{x_0, t, ε} ||target - ε_θ(sqrt(ᾱ_t) x_0 + sqrt(1 - ᾱ_t) ε, t, c)||² (DDPM eq. 14).
+        """L = E_{x_0, t, ε} ||target - f_θ(sqrt(ᾱ_t) x_0 + sqrt(1 - ᾱ_t) ε, t, c)||², target = ε (DDPM eq. 14), x_0 or v.
 
         t, ε and the condition-dropout coin are drawn from `generator` (a CPU generator), or from the
         global RNG when it is None.

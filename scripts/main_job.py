@@ -29,6 +29,9 @@ BIN = Path(sys.executable).parent
 # the ready tasks: one lerobot-train config each, configs/<task>.json, naming its dataset and env
 TASKS = sorted(p.stem for p in (ROOT / "configs").glob("*.json"))
 DEFAULT_TASK = "PointMaze_Ring-v3"
+# Demonstrations each config was tuned with (successful expert episodes; README's table).
+DEMOS = {"FetchPush-v4": 200, "FetchPickAndPlace-v4": 200}
+DEFAULT_DEMOS = 100
 STEP_LINE = re.compile(r"step:(\d+\S*) .*?loss:([0-9.eE+-]+)")
 
 
@@ -100,12 +103,14 @@ def plot_curve(log_text: str, png: Path) -> Path | None:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default=DEFAULT_TASK, choices=TASKS, help=f"a config in configs/ (default: {DEFAULT_TASK}, the two-route ring maze)")
-    p.add_argument("--episodes", type=int, default=100, help="demonstrations to record (default 100)")
+    p.add_argument("--episodes", type=int, help=f"demonstrations to record (default: what the task's config was tuned with, {DEFAULT_DEMOS} or {DEMOS})")
     p.add_argument("--steps", type=int, help="training steps (default: the config's)")
     p.add_argument("--eval-episodes", type=int, default=50, help="evaluation episodes (default 50)")
     p.add_argument("--data-root", type=Path, default=ROOT / "data", help="where datasets live (default ./data)")
     p.add_argument("--output-root", type=Path, default=ROOT / "outputs" / "main", help="where runs are written")
     args = p.parse_args(argv)
+    if args.episodes is None:
+        args.episodes = DEMOS.get(args.task, DEFAULT_DEMOS)
 
     os.environ.setdefault("MUJOCO_GL", "egl")
     # One torch thread per process: lerobot-train's DataLoader workers already fill the cores, and a 2-thread
@@ -127,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"reusing the dataset already in {data} (delete it, or pass --data-root, to record anew)")
     else:
         run([str(BIN / "ddpm-head-record"), "--task", env_task, "--episodes", str(args.episodes),
-             "--root", str(data), "--repo-id", repo_id], log=run_dir / "record.log")  # fmt: skip
+             "--root", str(data), "--repo-id", repo_id, "--only-success"], log=run_dir / "record.log")  # fmt: skip
     timings["record_s"] = time.perf_counter() - t0
 
     banner(f"2/3 train ddpm_head with lerobot-train ({config.relative_to(ROOT)})")

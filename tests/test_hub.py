@@ -116,7 +116,7 @@ def test_push_uploads_the_checkpoint_with_a_card_and_loads_back_offline(checkpoi
         "policy_preprocessor_step_3_normalizer_processor.safetensors", "train_config.json",
     ])  # fmt: skip
     card = upload["readme"]
-    for fact in ("library_name: lerobot", "`squaredcos_cap_v2`", "`epsilon`", "DDIM, 10 steps", "residual MLP",
+    for fact in ("library_name: lerobot", "`squaredcos_cap_v2`", "`sample`", "DDIM, 10 steps", "residual MLP",
                  "me/ring", "PointMaze_Ring-v3", "**96.0%** over 50 episodes", "value: 96.0",
                  "lerobot-eval --policy.path=me/ddpm_head_ring --env.type=pointmaze --env.task=PointMaze_Ring-v3"):  # fmt: skip
         assert fact in card, fact
