@@ -133,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         run([str(BIN / "ddpm-head-record"), "--task", env_task, "--episodes", str(args.episodes),
              "--root", str(data), "--repo-id", repo_id, "--only-success"], log=run_dir / "record.log")  # fmt: skip
-    timings["record_s"] = time.perf_counter() - t0
+    timings["record"] = time.perf_counter() - t0
 
     banner(f"2/3 train ddpm_head with lerobot-train ({config.relative_to(ROOT)})")
     t0 = time.perf_counter()
@@ -142,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.steps:
         train_cmd += [f"--steps={args.steps}", f"--save_freq={args.steps}"]
     train_log = run(train_cmd, log=run_dir / "train.log")
-    timings["train_s"] = time.perf_counter() - t0
+    timings["train"] = time.perf_counter() - t0
     ckpt = train_dir / "checkpoints" / "last" / "pretrained_model"
     curve = plot_curve(train_log, run_dir / "training_curve.png")
 
@@ -152,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     run([str(BIN / "lerobot-eval"), f"--policy.path={ckpt}", f"--env.type={env_type}", f"--env.task={env_task}",
          f"--eval.n_episodes={args.eval_episodes}", f"--eval.batch_size={min(10, args.eval_episodes)}",
          "--policy.device=cpu", f"--output_dir={eval_dir}"], log=run_dir / "eval.log")  # fmt: skip
-    timings["eval_s"] = time.perf_counter() - t0
+    timings["eval"] = time.perf_counter() - t0
     info = json.loads((eval_dir / "eval_info.json").read_text())
     overall = info["overall"]
     videos = overall.get("video_paths") or []
@@ -173,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  evaluation video {summary['video']}")
     print(f"  training curve   {summary['training_curve']}  (log: {run_dir / 'train.log'})")
     print(f"  summary          {run_dir / 'summary.json'}")
-    print(f"  time             {summary['minutes']}")
+    print(f"  minutes          {summary['minutes']}")
     print("\nPublish it:     ddpm-head-push " + f"{ckpt} --repo-id <you>/ddpm_head_{repo_id.split('/')[-1]} --eval-info {eval_dir}")
     print(f"Evaluate again: lerobot-eval --policy.path={ckpt} --env.type={env_type} --env.task={env_task} --eval.n_episodes=50")
     return 0
