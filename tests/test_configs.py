@@ -1,0 +1,42 @@
+"""The ready configs in configs/ parse as `lerobot-train --config_path=...` would parse them."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import draccus
+import pytest
+from lerobot.configs.train import TrainPipelineConfig
+
+import lerobot_ddpm_head  # noqa: F401  (registers the policy and env types)
+from lerobot_ddpm_head.configuration_ddpm_head import DdpmHeadConfig
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIGS = sorted((ROOT / "configs").glob("*.json"))
+
+
+def _main_job():
+    spec = importlib.util.spec_from_file_location("main_job", ROOT / "scripts" / "main_job.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.stem)
+def test_config_parses_as_a_train_pipeline_config(path):
+    cfg = draccus.parse(config_class=TrainPipelineConfig, config_path=str(path), args=[])
+    assert isinstance(cfg.policy, DdpmHeadConfig)
+    assert cfg.env is not None and cfg.env.task == path.stem  # the file is named after the task it trains
+    assert cfg.policy.n_action_steps <= cfg.policy.horizon - cfg.policy.n_obs_steps + 1
+    assert cfg.eval.n_episodes == 50 and cfg.steps > 0
+    raw = json.loads(path.read_text())
+    assert raw["dataset"]["root"] == f"data/{raw['dataset']['repo_id'].split('/')[-1]}"  # where the main job records
+
+
+def test_main_job_knows_every_config_and_only_those():
+    job = _main_job()
+    assert job.TASKS == [p.stem for p in CONFIGS]
+    assert job.DEFAULT_TASK in job.TASKS
+    assert set(job.DEMOS) <= set(job.TASKS), "a demonstration count for a task without a config"
