@@ -5,7 +5,8 @@ meaning (``horizon``, ``n_obs_steps``, ``n_action_steps``, ``num_train_timesteps
 ``noise_scheduler_type``, ``beta_schedule``, ``prediction_type``, ``clip_sample``, ``down_dims``, vision
 fields ...), so switching ``--policy.type=diffusion`` to ``--policy.type=ddpm_head`` keeps the rest of a
 command line valid. The defaults differ where a CPU control loop needs it: a small MLP denoiser sampled
-with 10 DDIM steps, and a short horizon.
+with 10 DDIM steps, and a short horizon; and the network predicts x_0 (``prediction_type="sample"``), which
+trained far better than ε with that MLP.
 
 Every check raises ``ValueError`` naming the field, the offending value and what would do.
 """
