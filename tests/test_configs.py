@@ -35,8 +35,7 @@ def test_config_parses_as_a_train_pipeline_config(path):
     assert raw["dataset"]["root"] == f"data/{raw['dataset']['repo_id'].split('/')[-1]}"  # where the main job records
 
 
-def test_main_job_knows_every_config_and_only_those():
-    job = _main_job()
-    assert job.TASKS == [p.stem for p in CONFIGS]
+def test_main_job_default_and_demo_counts_name_existing_configs():
+    job = _main_job()  # job.TASKS is the same glob of configs/, so only what is written by hand is checked
     assert job.DEFAULT_TASK in job.TASKS
     assert set(job.DEMOS) <= set(job.TASKS), "a demonstration count for a task without a config"
