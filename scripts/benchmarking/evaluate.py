@@ -1,0 +1,92 @@
+"""Evaluation as `lerobot-eval` does it, plus the ring maze's route of each episode.
+
+`evaluate` builds the env, policy and processors the way `lerobot-eval` does (`make_env`,
+`make_policy` from the checkpoint, `make_pre_post_processors` with the checkpoint's processors,
+`make_env_pre_post_processors`) and calls LeRobot's own `eval_policy`, so success is lerobot-eval's
+`pc_success` for the same seeds. Sampler overrides (`num_inference_steps`, `guidance_scale`, ...) are set
+on the loaded config, the way `--policy.<field>=` would.
+
+Run as a subprocess per evaluation (`python -m benchmarking.evaluate SPEC.json` from scripts/).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+def load_policy(ckpt: Path, overrides: dict | None = None):
+    """(policy, preprocessor, postprocessor) from a lerobot-train checkpoint, on the CPU, eval mode."""
+    from lerobot.configs import PreTrainedConfig
+    from lerobot.policies import make_pre_post_processors
+    from lerobot.policies.factory import get_policy_class
+
+    import lerobot_ddpm_head  # noqa: F401
+
+    cfg = PreTrainedConfig.from_pretrained(ckpt)
+    cfg.device = "cpu"
+    for k, v in (overrides or {}).items():
+        setattr(cfg, k, v)
+    policy = get_policy_class(cfg.type).from_pretrained(ckpt, config=cfg).eval()
+    pre, post = make_pre_post_processors(
+        cfg, pretrained_path=str(ckpt), preprocessor_overrides={"device_processor": {"device": "cpu"}}
+    )
+    return policy, pre, post
+
+
+def env_config(task: str):
+    from lerobot_ddpm_head.envs.configs import FetchEnvConfig, PointMazeEnvConfig
+
+    return (PointMazeEnvConfig if task.startswith("PointMaze") else FetchEnvConfig)(task=task)
+
+
+def ring_routes(episodes: dict, n: int) -> list[str]:
+    """Which side of the ring's central pillar each episode passes: the median x while |y| < 0.5.
+
+    `episodes` is eval_policy's `return_episode_data`: frames of all episodes, `observation.state` =
+    (x, y, vx, vy) of the point mass. "none": the episode never crossed the pillar's row.
+    """
+    state, ep = episodes["observation.state"], episodes["episode_index"]
+    routes = []
+    for e in range(n):
+        xy = state[ep == e][:, :2]
+        near = xy[xy[:, 1].abs() < 0.5]
+        if len(near) == 0:
+            routes.append("none")
+            continue
+        x = float(near[:, 0].median())
+        routes.append("left" if x < -0.4 else "right" if x > 0.4 else "middle")
+    return routes
+
+
+def evaluate(spec: dict) -> dict:
+    from lerobot.envs import close_envs, make_env, make_env_pre_post_processors
+    from lerobot.scripts.lerobot_eval import eval_policy
+
+    torch.set_num_threads(1)
+    policy, pre, post = load_policy(Path(spec["checkpoint"]), spec.get("overrides"))
+    env_cfg = env_config(spec["task"])
+    envs = make_env(env_cfg, n_envs=spec.get("batch_size", 10))
+    env = next(iter(next(iter(envs.values())).values()))
+    env_pre, env_post = make_env_pre_post_processors(env_cfg=env_cfg, policy_cfg=policy.config)
+    routes = spec["task"].startswith("PointMaze_Ring")
+    n = spec["episodes"]
+    with torch.no_grad():
+        info = eval_policy(env, policy, env_pre, env_post, pre, post, n_episodes=n,
+                           start_seed=spec.get("start_seed", 1000), return_episode_data=routes)  # fmt: skip
+    close_envs(envs)
+    successes = [bool(e["success"]) for e in info["per_episode"]][:n]
+    result = {"success": float(np.mean(successes)), "episodes": len(successes), "overrides": spec.get("overrides", {})}
+    if routes:
+        sides = ring_routes(info["episodes"], n)
+        result["routes"] = {s: sides.count(s) for s in ("left", "right", "middle", "none")}
+    Path(spec["out"]).write_text(json.dumps(result, indent=2))
+    return result
+
+
+if __name__ == "__main__":
+    print(json.dumps(evaluate(json.loads(Path(sys.argv[1]).read_text()))))

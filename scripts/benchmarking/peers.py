@@ -1,0 +1,61 @@
+"""The policies compared, as the `lerobot-train` flags that make each one, and the tasks they run on.
+
+Every peer trains from the task's ready config (`configs/<task>.json`: dataset, env, batch size, seed
+policy) with these flags on top, so data, batch size, step budget and evaluation are the same for all.
+The number of actions executed per chunk (`n_action_steps`) is the task config's for every peer, so the
+peers re-plan at the same rate; `horizon`/`chunk_size` is 16 and `n_obs_steps` 2 (ACT: 1, all it takes)
+for all.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+# The benchmark's tasks: the ready configs named by the issue (ring first: it is also the two-route test).
+TASKS = ["PointMaze_Ring-v3", "FetchPush-v4", "FetchPickAndPlace-v4", "PointMaze_Medium-v3"]
+
+_UNET = ["--policy.down_dims=[64,128,256]"]
+_ACT_SMALL = ["--policy.dim_model=128", "--policy.n_heads=4", "--policy.dim_feedforward=512"]
+
+PEERS: dict[str, list[str]] = {
+    # ddpm_head as its config ships it (an MLP denoiser, x0-prediction, DDIM-10).
+    "ddpm_head": [],
+    # ddpm_head with the same 1-D U-Net size, horizon and sampler steps as `diffusion` below.
+    "ddpm_head_unet": ["--policy.denoiser_type=unet", *_UNET],
+    # LeRobot's diffusion at our size (its default U-Net, (512,1024,2048), is 250 M parameters: ~seconds
+    # a chunk here, see benchmark_latency.py, and out of any CPU training budget); its other defaults
+    # (epsilon-prediction, squaredcos schedule, 100 training timesteps), sampled with DDIM-10 like ours.
+    "diffusion": [
+        "--policy.type=diffusion", *_UNET, "--policy.horizon=16", "--policy.noise_scheduler_type=DDIM",
+        "--policy.num_inference_steps=10", "--policy.pretrained_backbone_weights=null",
+        "--policy.drop_n_last_frames=7",
+    ],
+    # LeRobot's ACT, the regression peer, with and without its VAE. Its default transformer (dim 512,
+    # ~50 M parameters) takes ~2.5 s a training step on this CPU; this is the same model at dim 128.
+    "act": ["--policy.type=act", "--policy.chunk_size=16", *_ACT_SMALL, "--policy.pretrained_backbone_weights=null"],
+    "act_no_vae": [
+        "--policy.type=act", "--policy.chunk_size=16", *_ACT_SMALL, "--policy.use_vae=false",
+        "--policy.pretrained_backbone_weights=null",
+    ],
+}  # fmt: skip
+
+
+def task_config(task: str) -> Path:
+    path = ROOT / "configs" / f"{task}.json"
+    if not path.is_file():
+        raise SystemExit(f"no ready config for {task!r}: {path} is missing (one of {TASKS}?)")
+    return path
+
+
+def flags(peer: str, task: str, steps: int, seed: int) -> list[str]:
+    """The lerobot-train flags of one run: the peer's, the task's n_action_steps, budget and seed."""
+    cfg = json.loads(task_config(task).read_text())
+    n_action_steps = cfg["policy"].get("n_action_steps", 8)
+    data = ROOT / cfg["dataset"]["root"]
+    common = [f"--dataset.root={data}", f"--steps={steps}", f"--save_freq={steps}", f"--seed={seed}"]
+    if peer not in PEERS:
+        raise SystemExit(f"unknown policy {peer!r}; choose from {list(PEERS)}")
+    return [*PEERS[peer], f"--policy.n_action_steps={n_action_steps}", *common]

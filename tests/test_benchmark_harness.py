@@ -1,0 +1,84 @@
+"""The benchmark's trainer and evaluator (scripts/benchmarking) do what lerobot-train and lerobot-eval do.
+
+The benchmark's figures are only as good as this: its cached samples must be exactly what
+`LeRobotDataset.__getitem__` yields, its checkpoint must be a lerobot-train checkpoint, and its route
+classifier must call left left.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
+
+from benchmarking import peers  # noqa: E402
+from benchmarking.evaluate import load_policy, ring_routes  # noqa: E402
+from benchmarking.train import materialise, parse_train_config, train  # noqa: E402
+
+
+def _config(tmp_path: Path, root: Path) -> Path:
+    cfg = {"dataset": {"repo_id": "local/toy", "root": str(root)}, "policy": {"type": "ddpm_head", "device": "cpu",
+           "push_to_hub": False}, "batch_size": 8, "num_workers": 0, "seed": 3,
+           "wandb": {"enable": False}}  # fmt: skip
+    path = tmp_path / "toy.json"
+    path.write_text(json.dumps(cfg))
+    return path
+
+
+@pytest.mark.parametrize("policy_flags", [[], ["--policy.type=act", "--policy.chunk_size=8", "--policy.n_action_steps=8"]])
+def test_cached_samples_are_exactly_what_the_dataset_yields(toy_dataset, tmp_path, policy_flags):
+    from lerobot.datasets.factory import make_dataset
+
+    _, root = toy_dataset
+    cfg = parse_train_config(_config(tmp_path, root), [*policy_flags, f"--output_dir={tmp_path / 'o'}"])
+    dataset = make_dataset(cfg)
+    samples = materialise(dataset, tmp_path / "cache", check=0)
+    assert len(samples["action"]) == len(dataset)
+    for i in range(len(dataset)):  # every frame, episode edges (padding) included
+        item = dataset[i]
+        for k, v in samples.items():
+            assert torch.equal(v[i], item[k]), (i, k)
+    assert samples["action_is_pad"].any(), "the toy episodes end inside a chunk: some actions must be padding"
+    # the second call reads the cache file, and gets the same tensors
+    again = materialise(dataset, tmp_path / "cache")
+    assert all(torch.equal(again[k], samples[k]) for k in samples)
+
+
+def test_the_benchmark_trainer_leaves_a_lerobot_train_checkpoint(toy_dataset, tmp_path):
+    _, root = toy_dataset
+    out = tmp_path / "run"
+    info = train({"config_path": str(_config(tmp_path, root)), "flags": ["--steps=4", "--save_freq=4", "--policy.mlp_hidden_dim=64"],
+                  "output_dir": str(out), "cache_dir": str(tmp_path / "cache")})  # fmt: skip
+    ckpt = out / "checkpoints" / "last" / "pretrained_model"
+    for name in ("config.json", "model.safetensors", "train_config.json", "policy_preprocessor.json"):
+        assert (ckpt / name).is_file(), name
+    assert json.loads((out / "train.json").read_text()) == info
+    policy, pre, post = load_policy(ckpt, {"num_inference_steps": 3})
+    assert policy.config.num_inference_steps == 3 and policy.config.mlp_hidden_dim == 64
+    assert info["params"] == sum(p.numel() for p in policy.model.parameters())
+    assert info["steps"] == 4 and info["seed"] == 3 and info["samples_per_s"] > 0
+
+
+def test_ring_routes_reads_the_side_of_the_pillar():
+    # three episodes: passes at x = -1 (left), at x = +1 (right), never reaches the pillar's row (|y| >= 0.5)
+    xs = [torch.tensor([[-1.0, y, 0, 0] for y in (-2, -0.3, 0.2, 2)]),
+          torch.tensor([[1.0, y, 0, 0] for y in (-2, 0.0, 2)]),
+          torch.tensor([[0.0, y, 0, 0] for y in (-2, -1)])]  # fmt: skip
+    episodes = {"observation.state": torch.cat(xs), "episode_index": torch.cat([torch.full((len(x),), i) for i, x in enumerate(xs)])}
+    assert ring_routes(episodes, 3) == ["left", "right", "none"]
+
+
+def test_every_peer_parses_on_every_benchmark_task(tmp_path):
+    for task in peers.TASKS:
+        for name in peers.PEERS:
+            cfg = parse_train_config(peers.task_config(task), [*peers.flags(name, task, 10, 1), f"--output_dir={tmp_path / name}"])
+            assert cfg.steps == 10 and cfg.seed == 1
+            assert cfg.policy.type == ("ddpm_head" if name.startswith("ddpm_head") else name.split("_")[0])
+            # every peer executes as many actions per chunk as the task's ready config
+            expected = json.loads(peers.task_config(task).read_text())["policy"].get("n_action_steps", 8)
+            assert cfg.policy.n_action_steps == expected
