@@ -52,6 +52,15 @@ def make_lerobot_diffusion(**kw):
     return DiffusionPolicy(cfg).eval()
 
 
+def make_lerobot_act(**kw):
+    from lerobot.policies.act.configuration_act import ACTConfig
+    from lerobot.policies.act.modeling_act import ACTPolicy
+
+    inputs, outputs = features()
+    return ACTPolicy(ACTConfig(device="cpu", input_features=inputs, output_features=outputs,
+                               pretrained_backbone_weights=None, **kw)).eval()  # fmt: skip
+
+
 def obs_batch(n_obs_steps: int) -> dict[str, torch.Tensor]:
     g = torch.Generator().manual_seed(0)
     return {
@@ -71,8 +80,8 @@ def median_ms(fn, calls: int, warmup: int) -> float:
     return statistics.median(times) * 1e3
 
 
-def chunk_ms(policy, calls, warmup) -> float:
-    batch = obs_batch(policy.config.n_obs_steps)
+def chunk_ms(policy, calls, warmup, batch=None) -> float:
+    batch = obs_batch(policy.config.n_obs_steps) if batch is None else batch
     policy.reset()
 
     @torch.inference_mode()
@@ -102,6 +111,21 @@ def denoiser_call_ms(policy, calls, warmup) -> float:
         return median_ms(fn, calls, warmup)
 
 
+def conditioning_ms(policy, calls, warmup) -> float:
+    """The once-per-chunk work before the first denoising step: observation encoder (+ ours: every step's FiLM)."""
+    batch = obs_batch(policy.config.n_obs_steps)
+    if hasattr(policy, "inference_model"):
+        from lerobot_ddpm_head.denoiser import prepare
+
+        model = policy.inference_model
+        timesteps = model.inference_schedule().timesteps
+        fn = lambda: prepare(model.denoiser, model.encoder(batch), timesteps)  # noqa: E731
+    else:
+        fn = lambda: policy.diffusion._prepare_global_conditioning(batch)  # noqa: E731
+    with torch.inference_mode():
+        return median_ms(fn, calls, warmup)
+
+
 def n_params(policy) -> int:
     model = policy.model if hasattr(policy, "model") else policy.diffusion
     return sum(p.numel() for p in model.parameters())
@@ -121,11 +145,16 @@ def main(argv=None) -> int:
     def add(name, policy, sampler, steps, note="", n_calls=calls):
         ms = chunk_ms(policy, n_calls, warmup)
         call = denoiser_call_ms(policy, n_calls * 2, warmup)
+        cond = conditioning_ms(policy, n_calls, warmup)
         row = {"policy": name, "sampler": sampler, "steps": steps, "chunk_ms": round(ms, 3), "denoiser_call_ms": round(call, 4),
-               "chunk_over_steps_x_call": round(ms / (steps * call), 3), "params": n_params(policy), "note": note}  # fmt: skip
+               "chunk_over_steps_x_call": round(ms / (steps * call), 3), "conditioning_ms": round(cond, 3),
+               # what the sampler loop itself adds per step: chunk − conditioning − steps × call, over steps
+               "sampler_overhead_per_step_ms": round((ms - cond - steps * call) / steps, 4),
+               "params": n_params(policy), "note": note}  # fmt: skip
         rows.append(row)
         print(f"{name:<38} {sampler:<5} {steps:>4} steps  chunk {ms:9.2f} ms   call {call:7.3f} ms   "
-              f"ratio {row['chunk_over_steps_x_call']:.2f}   {row['params'] / 1e6:7.2f} M params", flush=True)  # fmt: skip
+              f"ratio {row['chunk_over_steps_x_call']:.2f}   conditioning {cond:.2f} ms   "
+              f"overhead/step {row['sampler_overhead_per_step_ms']:.3f} ms   {row['params'] / 1e6:7.2f} M params", flush=True)  # fmt: skip
 
     same = dict(horizon=16, n_obs_steps=2, n_action_steps=8, down_dims=(64, 128, 256))
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {platform.processor() or platform.machine()}")
@@ -139,6 +168,16 @@ def main(argv=None) -> int:
         theirs = make_lerobot_diffusion(noise_scheduler_type="DDIM", num_inference_steps=10, horizon=16, n_action_steps=8)
         add("lerobot diffusion default (512,1024,2048)", theirs, "DDIM", 10, "its default U-Net", n_calls=5)
         del theirs
+
+    # the regression peer: one forward pass per chunk, whatever its size
+    regression = []
+    for name, kw in (("lerobot act default (dim 512, chunk 100)", {}),
+                     ("lerobot act small (dim 128, chunk 16), as benchmark.py trains it",
+                      dict(chunk_size=16, n_action_steps=8, dim_model=128, n_heads=4, dim_feedforward=512))):  # fmt: skip
+        act = make_lerobot_act(**kw)
+        ms = chunk_ms(act, calls, warmup, {k: v[:, 0] for k, v in obs_batch(1).items()})  # ACT: no time axis
+        regression.append({"policy": name, "chunk_ms": round(ms, 3), "params": sum(q.numel() for q in act.parameters())})
+        print(f"{name:<60} chunk {ms:8.2f} ms   {regression[-1]['params'] / 1e6:7.2f} M params", flush=True)
 
     # the sampler axis of the default head
     axis = []
@@ -162,6 +201,7 @@ def main(argv=None) -> int:
                     "torch": torch.__version__, "lerobot": lerobot.__version__, "python": platform.python_version()},  # fmt: skip
         "calls": calls,
         "rows": rows,
+        "regression_peers": regression,
         "sampler_axis": axis,
         "ratio_same_size": ratios,
     }

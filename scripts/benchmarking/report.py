@@ -67,7 +67,8 @@ def sample_chunks(policy, post, batch: dict, n: int) -> np.ndarray:
 
 
 def _eval_axis(run_dir: Path, prefix: str) -> list[tuple[str, dict]]:
-    return [(p.stem.removeprefix(f"eval-{prefix}"), json.loads(p.read_text())) for p in sorted(run_dir.glob(f"eval-{prefix}*.json"))]
+    files = [p for p in sorted(run_dir.glob(f"eval-{prefix}*.json")) if not p.name.endswith(".spec.json")]
+    return [(p.stem.removeprefix(f"eval-{prefix}"), json.loads(p.read_text())) for p in files]
 
 
 def report(work: Path, out: Path, n_chunks: int, command: str, machine: dict) -> dict:
@@ -94,6 +95,8 @@ def report(work: Path, out: Path, n_chunks: int, command: str, machine: dict) ->
                 "success_per_seed": success, "episodes": evals[0]["episodes"],
                 "chunk_latency_ms": round(chunk_latency_ms(policy, batch), 3),
                 "n_action_steps": policy.config.n_action_steps,
+                # ddpm_head trains each loaded sample at K noise levels per step (noise_samples_per_item)
+                "noise_draws_per_sample": getattr(policy.config, "noise_samples_per_item", 1),
                 "train_samples_per_s": statistics.median(t["samples_per_s"] for t in trains),
                 "train_peak_rss_mb": statistics.median(t["peak_rss_mb"] for t in trains),
                 "params": trains[0]["params"],
@@ -142,13 +145,14 @@ def report(work: Path, out: Path, n_chunks: int, command: str, machine: dict) ->
 
 
 def markdown(rows: list[dict], axes: dict) -> str:
-    lines = ["| task | policy | steps | seeds | success (mean, min–max) | routes L/R | chunk ms | train samples/s | peak MB | params |",
+    lines = ["| task | policy | steps | seeds | success (mean, min–max) | routes L/R | chunk ms | train samples/s (× K draws) | peak MB | params |",
              "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
         spread = f" ({100 * r['success_min']:.0f}–{100 * r['success_max']:.0f})" if r["seeds"] > 1 else ""
         routes = f"{r['routes']['left']}/{r['routes']['right']}" if "routes" in r else ""
+        draws = f" (× {r['noise_draws_per_sample']})" if r["noise_draws_per_sample"] > 1 else ""
         lines.append(f"| {r['task']} | {r['policy']} | {r['steps']} | {r['seeds']} | {100 * r['success_mean']:.0f} %{spread} | "
-                     f"{routes} | {r['chunk_latency_ms']:.1f} | {r['train_samples_per_s']:.0f} | {r['train_peak_rss_mb']:.0f} | "
+                     f"{routes} | {r['chunk_latency_ms']:.1f} | {r['train_samples_per_s']:.0f}{draws} | {r['train_peak_rss_mb']:.0f} | "
                      f"{r['params'] / 1e6:.2f} M |")  # fmt: skip
     for key, axis in axes.items():
         field = key.split("/")[-1]
