@@ -4,7 +4,8 @@ For every (task, policy, seed) asked for: train on the task's recorded dataset w
 budget and seed policy (`benchmarking/train.py`: lerobot-train's own setup and update, samples read
 once), then evaluate over --episodes episodes with LeRobot's `eval_policy` (`benchmarking/evaluate.py`:
 lerobot-eval's success, same seeds for every policy; on the ring maze also the route of each episode).
-Each run is a subprocess; --jobs of them run at once. Finished runs (outputs/benchmark/...) are reused,
+A task's dataset is recorded first if its config's dataset.root has none (as the main job records it:
+expert demonstrations, successful episodes only). Each run is a subprocess; --jobs of them run at once. Finished runs (outputs/benchmark/...) are reused,
 so the command can be repeated, extended with more seeds, or stopped and resumed.
 
 Then the report, from every run found under outputs/benchmark: per task and policy the success over
@@ -60,6 +61,20 @@ class Run:
     @property
     def checkpoint(self) -> Path:
         return self.dir / "checkpoints" / "last" / "pretrained_model"
+
+
+def record(task: str) -> None:
+    """The task's dataset where its config looks for it, recorded as the main job does if it is missing."""
+    from main_job import DEFAULT_DEMOS, DEMOS
+
+    cfg = json.loads(task_config(task).read_text())
+    data = ROOT / cfg["dataset"]["root"]
+    if (data / "meta" / "info.json").is_file():
+        return
+    cmd = [str(Path(sys.executable).parent / "ddpm-head-record"), "--task", task, "--episodes", str(DEMOS.get(task, DEFAULT_DEMOS)),
+           "--root", str(data), "--repo-id", cfg["dataset"]["repo_id"], "--only-success", "--no-progress"]  # fmt: skip
+    print("$", " ".join(cmd), flush=True)
+    subprocess.run(cmd, check=True)
 
 
 def _worker(module: str, spec: dict, log: Path) -> None:
@@ -135,10 +150,8 @@ def main(argv=None) -> int:
                 runs += [Run(task, policy, steps, seed) for policy in args.policies]
                 if args.guidance_axis and task == RING:
                     runs.append(Run(task, GUIDED, steps, seed))
-        missing = sorted({r.task for r in runs if not (ROOT / json.loads(task_config(r.task).read_text())["dataset"]["root"] / "meta" / "info.json").is_file()})  # fmt: skip
-        if missing:
-            sys.exit(f"no recorded dataset for {missing}: run `bash scripts/main.sh --task <task>` (records, trains, evaluates) "
-                     "or ddpm-head-record with the config's dataset.root first")  # fmt: skip
+        for task in dict.fromkeys(r.task for r in runs):
+            record(task)
 
         def job(run: Run) -> None:
             train(run)
