@@ -133,8 +133,8 @@ def main(argv=None) -> int:
     p.add_argument("--steps", default="1500", help="training steps for every policy, or 'config': each task config's")
     p.add_argument("--episodes", type=int, default=50)
     p.add_argument("--jobs", type=int, default=2, help="runs at once (one core each)")
-    p.add_argument("--sampler-axis", action="store_true", help="ring maze: ddpm_head over DDPM-100 and DDIM-50..1")
-    p.add_argument("--guidance-axis", action="store_true", help=f"ring maze: train {GUIDED} (condition dropout 0.1), sweep guidance_scale")
+    p.add_argument("--sampler-axis", action="store_true", help="also evaluate ddpm_head (first seed) with DDPM-100 and DDIM-50..1")
+    p.add_argument("--guidance-axis", action="store_true", help=f"also train {GUIDED} (condition dropout 0.1) and sweep guidance_scale")
     p.add_argument("--chunks", type=int, default=100, help="chunks sampled from one start for the ring picture")
     p.add_argument("--report-only", action="store_true")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "benchmark.json")
@@ -148,7 +148,7 @@ def main(argv=None) -> int:
             for task in args.tasks:
                 steps = json.loads(task_config(task).read_text())["steps"] if args.steps == "config" else int(args.steps)
                 runs += [Run(task, policy, steps, seed) for policy in args.policies]
-                if args.guidance_axis and task == RING:
+                if args.guidance_axis:
                     runs.append(Run(task, GUIDED, steps, seed))
         for task in dict.fromkeys(r.task for r in runs):
             record(task)
@@ -156,7 +156,7 @@ def main(argv=None) -> int:
         def job(run: Run) -> None:
             train(run)
             evaluate(run, args.episodes)
-            if run.task == RING and run.seed == args.seeds[0]:
+            if run.seed == args.seeds[0]:
                 axis_runs(run, args.episodes, args.sampler_axis, args.guidance_axis)
 
         with ThreadPoolExecutor(args.jobs) as pool:

@@ -40,6 +40,12 @@ PEERS: dict[str, list[str]] = {
         "--policy.type=act", "--policy.chunk_size=16", *_ACT_SMALL, "--policy.use_vae=false",
         "--policy.pretrained_backbone_weights=null",
     ],
+    # ACT's preset learning rate (1e-5, tuned for ~100 k steps) at ten times its value: does the regression
+    # peer lose on these short budgets only because of its schedule?
+    "act_no_vae_lr1e-4": [
+        "--policy.type=act", "--policy.chunk_size=16", *_ACT_SMALL, "--policy.use_vae=false",
+        "--policy.pretrained_backbone_weights=null", "--policy.optimizer_lr=1e-4", "--policy.optimizer_lr_backbone=1e-4",
+    ],
 }  # fmt: skip
 
 

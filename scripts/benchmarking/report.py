@@ -135,8 +135,10 @@ def report(work: Path, out: Path, n_chunks: int, command: str, machine: dict) ->
     out.write_text(json.dumps(result, indent=2))
     (out.with_suffix(".md")).write_text(markdown(rows, axes))
     plot_success(rows, out.with_name("benchmark_success.png"))
-    for key, axis in axes.items():
-        plot_axis(key, axis, out.with_name(f"benchmark_{key.split('/')[-1]}_axis.png"))
+    for field in ("sampler", "guidance_scale"):
+        these = {k: a for k, a in axes.items() if k.endswith("/" + field)}
+        if these:
+            plot_axis(field, these, out.with_name(f"benchmark_{field}_axis.png"))
     if chunks:
         plot_chunks(chunks, out.with_name("benchmark_ring_chunks.png"))
     print(markdown(rows, axes))
@@ -193,19 +195,23 @@ def plot_success(rows: list[dict], png: Path) -> None:
     plt.close(fig)
 
 
-def plot_axis(key: str, axis: list[dict], png: Path) -> None:
+def plot_axis(field: str, axes: dict[str, list[dict]], png: Path) -> None:
+    """One panel per task: success (bars) and chunk latency (line, log scale) along the axis."""
     plt = _plt()
-    field = key.split("/")[-1]
-    labels = [str(a[field]) for a in axis]
-    fig, ax1 = plt.subplots(figsize=(6.5, 3.5))
-    ax1.bar(labels, [100 * a["success"] for a in axis], color="tab:blue", alpha=0.7)
-    ax1.set_ylabel("success (%)", color="tab:blue")
-    ax1.set_xlabel(field)
-    ax2 = ax1.twinx()
-    ax2.plot(labels, [a["chunk_latency_ms"] for a in axis], "o-", color="tab:red")
-    ax2.set_ylabel("ms per chunk (median)", color="tab:red")
-    ax2.set_yscale("log")
-    ax1.set_title(f"{key}: success and chunk latency (same weights)", fontsize=9)
+    fig, panels = plt.subplots(1, len(axes), figsize=(4.2 * len(axes), 3.4), squeeze=False)
+    for ax1, (key, axis) in zip(panels[0], axes.items(), strict=True):
+        labels = [str(a[field]) for a in axis]
+        ax1.bar(labels, [100 * a["success"] for a in axis], color="tab:blue", alpha=0.7)
+        ax1.set_ylim(0, 105)
+        ax1.set_ylabel("success (%)", color="tab:blue")
+        ax1.set_xlabel(field)
+        ax1.tick_params(axis="x", labelsize=7, rotation=45)
+        ax2 = ax1.twinx()
+        ax2.plot(labels, [a["chunk_latency_ms"] for a in axis], "o-", color="tab:red")
+        ax2.set_ylabel("ms per chunk (median)", color="tab:red")
+        ax2.set_yscale("log")
+        ax1.set_title(key.rsplit("/", 1)[0], fontsize=9)
+    fig.suptitle(f"ddpm_head: success and chunk latency against {field} (same weights, 50 episodes)", fontsize=10)
     fig.tight_layout()
     fig.savefig(png, dpi=120)
     plt.close(fig)
