@@ -137,6 +137,7 @@ def main(argv=None) -> int:
     p.add_argument("--guidance-axis", action="store_true", help=f"also train {GUIDED} (condition dropout 0.1) and sweep guidance_scale")
     p.add_argument("--chunks", type=int, default=100, help="chunks sampled from one start for the ring picture")
     p.add_argument("--report-only", action="store_true")
+    p.add_argument("--no-report", action="store_true", help="only train and evaluate (e.g. to queue several parts)")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "benchmark.json")
     args = p.parse_args(argv)
     if args.steps != "config" and not args.steps.isdigit():
@@ -163,6 +164,8 @@ def main(argv=None) -> int:
             for f in [pool.submit(job, r) for r in runs]:
                 f.result()
 
+    if args.no_report:
+        return 0
     from benchmarking.report import report
 
     report(WORK, args.out, args.chunks, command="python scripts/benchmark.py " + " ".join(sys.argv[1:] if argv is None else argv),

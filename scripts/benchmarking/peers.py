@@ -33,6 +33,12 @@ PEERS: dict[str, list[str]] = {
         "--policy.num_inference_steps=10", "--policy.pretrained_backbone_weights=null",
         "--policy.drop_n_last_frames=7",
     ],
+    # the same with x0-prediction, ddpm_head's default: is a gap to ddpm_head the target or the network?
+    "diffusion_x0": [
+        "--policy.type=diffusion", *_UNET, "--policy.horizon=16", "--policy.noise_scheduler_type=DDIM",
+        "--policy.num_inference_steps=10", "--policy.pretrained_backbone_weights=null",
+        "--policy.drop_n_last_frames=7", "--policy.prediction_type=sample",
+    ],
     # LeRobot's ACT, the regression peer, with and without its VAE. Its default transformer (dim 512,
     # ~50 M parameters) takes ~2.5 s a training step on this CPU; this is the same model at dim 128.
     "act": ["--policy.type=act", "--policy.chunk_size=16", *_ACT_SMALL, "--policy.pretrained_backbone_weights=null"],
