@@ -130,7 +130,7 @@ def main(argv=None) -> int:
     p.add_argument("--tasks", nargs="+", default=TASKS, choices=TASKS)
     p.add_argument("--policies", nargs="+", default=list(PEERS), choices=list(PEERS))
     p.add_argument("--seeds", nargs="+", type=int, default=[1000, 1001, 1002])
-    p.add_argument("--steps", default="1500", help="training steps for every policy, or 'config': each task config's")
+    p.add_argument("--steps", default="config", help="training steps for every policy: a number, or config (each task config's, the default)")
     p.add_argument("--episodes", type=int, default=50)
     p.add_argument("--jobs", type=int, default=2, help="runs at once (one core each)")
     p.add_argument("--sampler-axis", action="store_true", help="also evaluate ddpm_head (first seed) with DDPM-100 and DDIM-50..1")
