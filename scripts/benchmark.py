@@ -14,7 +14,7 @@ a task's policies one after the other in this process), training samples/s, peak
 the sampler and guidance axes; on the ring maze the routes and a picture of --chunks action chunks
 sampled from one start observation. Writes benchmarks/benchmark.json and benchmarks/*.png.
 
-    python scripts/benchmark.py                                   # everything: 4 tasks x 5 policies x 3 seeds
+    python scripts/benchmark.py                                   # everything: 4 tasks x every peer x 3 seeds
     python scripts/benchmark.py --tasks PointMaze_Ring-v3 --policies ddpm_head act --seeds 1000
     python scripts/benchmark.py --sampler-axis --guidance-axis    # + the axes on the ring maze
     python scripts/benchmark.py --report-only                     # re-draw from the runs already done
