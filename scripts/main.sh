@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The main job, on a fresh machine: set up the venv, record demonstrations, train ddpm_head with lerobot-train,
 # evaluate with lerobot-eval, and print the success rate and where everything is.
-#   bash scripts/main.sh [--task fetch_reach] [--steps N] [--episodes N] [--eval-episodes N]
+#   bash scripts/main.sh [--task FetchReach-v4] [--steps N] [--episodes N] [--eval-episodes N]
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 PY="$(bash "$ROOT/scripts/bootstrap.sh" | tail -n 1)"

@@ -21,6 +21,7 @@ import shlex
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -33,11 +34,14 @@ DEFAULT_TASK = "PointMaze_Ring-v3"
 DEMOS = {"FetchPush-v4": 200, "FetchPickAndPlace-v4": 200}
 DEFAULT_DEMOS = 100
 STEP_LINE = re.compile(r"step:(\d+\S*) .*?loss:([0-9.eE+-]+)")
+# what the training loss is the MSE of, by `prediction_type`
+TARGET_NAMES = {"sample": "x₀", "epsilon": "ε", "v_prediction": "v"}
 
 
-def _human_steps(s: str) -> int:
+def _human_steps(s: str) -> float:
+    """LeRobot's rounded step label ("800", "2K", "1M") as a number."""
     mult = {"K": 1_000, "M": 1_000_000}
-    return int(float(s[:-1]) * mult[s[-1]]) if s[-1] in mult else int(s)
+    return float(s[:-1]) * mult[s[-1]] if s[-1] in mult else float(s)
 
 
 def banner(text: str) -> None:
@@ -45,8 +49,9 @@ def banner(text: str) -> None:
 
 
 class _QuietTorchcodec:
-    """Hides LeRobot's multi-line "Could not load libtorchcodec ... Falling back to 'pyav'" warning (harmless
-    here: without system FFmpeg, video decoding uses PyAV) from the console; the log file keeps it."""
+    """Hides LeRobot's multi-line "Could not load libtorchcodec ... Falling back to 'pyav'" warning from the
+    console (the log file keeps it). It appears only where FFmpeg's libraries are missing and the bootstrap could
+    not install them: video decoding then uses PyAV, which works."""
 
     def __init__(self):
         self.inside = False
@@ -60,19 +65,65 @@ class _QuietTorchcodec:
         return not line.startswith("Map:")
 
 
+class _Stream:
+    """Where a child's output goes: a terminal redraws progress bars in place; a pipe or a file gets a line now
+    and then.
+
+    tqdm redraws its bar by writing "\\r" and the new state. On a terminal every piece is passed through as it
+    came. Elsewhere (a log file, `| tee`, CI) a redraw becomes a line only when `every` seconds have passed since
+    the last one, and a bar's final state (the piece that ends with a newline) always does.
+    """
+
+    def __init__(self, out, tty: bool, every: float = 30.0):
+        self.out, self.tty, self.every = out, tty, every
+        self.last = -float("inf")
+
+    def write(self, piece: str, end: str) -> None:
+        if self.tty:
+            self.out.write(piece + end)
+        elif end == "\r":
+            now = time.monotonic()
+            if piece.strip() and now - self.last >= self.every:
+                self.out.write(piece + "\n")
+                self.last = now
+        else:
+            self.out.write(piece + "\n")
+        self.out.flush()
+
+
+def _pieces(stream) -> Iterator[tuple[str, str]]:
+    """(text, terminator) pieces of a byte stream, split at "\\n", "\\r\\n" and "\\r", as they arrive."""
+    import codecs
+
+    decoder = codecs.getincrementaldecoder("utf-8")(errors="replace")
+    buf = ""
+    while chunk := stream.read1(65536):
+        buf += decoder.decode(chunk)
+        while (m := re.search(r"\r\n|\r|\n", buf)) is not None:
+            if m.group() == "\r" and m.end() == len(buf):
+                break  # a "\\r" at the end may be the first half of "\\r\\n"
+            yield buf[: m.start()], "\n" if m.group() == "\r\n" else m.group()
+            buf = buf[m.end() :]
+    buf += decoder.decode(b"", final=True)
+    if buf.rstrip("\r"):
+        yield buf.rstrip("\r"), "\n"
+
+
 def run(cmd: list[str], log: Path | None = None) -> str:
-    """Run a command with its output streaming to the console (and to `log`); fail loudly."""
+    """Run a command with its output streaming to the console (and to `log`); fail loudly. Returns its lines."""
     print("$ " + " ".join(shlex.quote(c) for c in cmd), flush=True)
     out_lines: list[str] = []
     quiet = _QuietTorchcodec()
-    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1) as proc:
+    console = _Stream(sys.stdout, tty=sys.stdout.isatty())
+    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT) as proc:
         with open(log or os.devnull, "w") as logf:
-            for line in proc.stdout:  # type: ignore[union-attr]
-                if quiet.show(line):
-                    sys.stdout.write(line)
-                    sys.stdout.flush()
-                logf.write(line)
-                out_lines.append(line)
+            logged = _Stream(logf, tty=False)
+            for piece, end in _pieces(proc.stdout):
+                if quiet.show(piece):
+                    console.write(piece, end)
+                logged.write(piece, end)
+                if end == "\n":
+                    out_lines.append(piece + "\n")
         rc = proc.wait()
     if rc != 0:
         tail = "".join(out_lines[-30:])
@@ -80,23 +131,45 @@ def run(cmd: list[str], log: Path | None = None) -> str:
     return "".join(out_lines)
 
 
-def plot_curve(log_text: str, png: Path) -> Path | None:
+def training_curve(log_text: str, log_freq: int) -> tuple[list[int], list[float]]:
+    """(steps, losses) from lerobot-train's log lines.
+
+    LeRobot prints the step rounded ("step:2K" for every step from 1500 to 2499), but it logs exactly when
+    step % log_freq == 0, so the k-th logged line is step k · log_freq. The rounded labels are checked against
+    that (a resumed run, which starts counting later, falls back to the labels).
+    """
     points = [(_human_steps(m.group(1)), float(m.group(2))) for m in STEP_LINE.finditer(log_text)]
-    if not points:
+    labels = [p[0] for p in points]
+    exact = [k * log_freq for k in range(1, len(points) + 1)]
+    agrees = all(abs(e - lab) <= max(0.5, 0.5 * 10 ** (3 * int(e >= 1000))) for e, lab in zip(exact, labels, strict=True))
+    steps = exact if agrees else [int(lab) for lab in labels]
+    return steps, [p[1] for p in points]
+
+
+def _default_prediction_type() -> str:
+    from lerobot_ddpm_head.configuration_ddpm_head import DdpmHeadConfig
+
+    return DdpmHeadConfig.prediction_type
+
+
+def plot_curve(log_text: str, log_freq: int, prediction_type: str, png: Path) -> Path | None:
+    steps, losses = training_curve(log_text, log_freq)
+    if not steps:
         return None
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    steps, losses = zip(*points, strict=True)
+    target = TARGET_NAMES.get(prediction_type, prediction_type)
     fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.plot(steps, losses, marker="o")
-    ax.set(xlabel="training step", ylabel="ε-prediction MSE", yscale="log", title="ddpm_head training loss")
+    ax.plot(steps, losses, marker="o", markersize=3)
+    ax.set(xlabel="training step", ylabel=f"MSE of the predicted {target}", yscale="log")
+    ax.set_title(f"ddpm_head training loss ({prediction_type}-prediction)")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(png, dpi=120)
-    (png.with_suffix(".json")).write_text(json.dumps({"step": list(steps), "loss": list(losses)}))
+    (png.with_suffix(".json")).write_text(json.dumps({"step": steps, "loss": losses, "prediction_type": prediction_type}))
     return png
 
 
@@ -144,7 +217,8 @@ def main(argv: list[str] | None = None) -> int:
     train_log = run(train_cmd, log=run_dir / "train.log")
     timings["train"] = time.perf_counter() - t0
     ckpt = train_dir / "checkpoints" / "last" / "pretrained_model"
-    curve = plot_curve(train_log, run_dir / "training_curve.png")
+    prediction_type = cfg.get("policy", {}).get("prediction_type") or _default_prediction_type()
+    curve = plot_curve(train_log, int(cfg.get("log_freq", 200)), prediction_type, run_dir / "training_curve.png")
 
     banner(f"3/3 evaluate with lerobot-eval over {args.eval_episodes} episodes")
     t0 = time.perf_counter()
