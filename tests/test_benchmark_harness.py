@@ -82,3 +82,33 @@ def test_every_peer_parses_on_every_benchmark_task(tmp_path):
             # every peer executes as many actions per chunk as the task's ready config
             expected = json.loads(peers.task_config(task).read_text())["policy"].get("n_action_steps", 8)
             assert cfg.policy.n_action_steps == expected
+
+
+@pytest.mark.slow
+def test_two_harness_evaluations_of_one_checkpoint_give_the_same_episodes(tmp_path):
+    from benchmarking.evaluate import run_evaluation
+
+    from lerobot_ddpm_head.recording.recorder import record_dataset
+
+    root = tmp_path / "ring"
+    record_dataset("PointMaze_Ring-v3", n_episodes=2, root=root, repo_id="local/ring", progress=False)
+    cfg = {"dataset": {"repo_id": "local/ring", "root": str(root)}, "policy": {"type": "ddpm_head", "device": "cpu",
+           "push_to_hub": False, "mlp_hidden_dim": 32}, "batch_size": 8, "num_workers": 0, "seed": 1,
+           "wandb": {"enable": False}}  # fmt: skip
+    (tmp_path / "ring.json").write_text(json.dumps(cfg))
+    train({"config_path": str(tmp_path / "ring.json"), "flags": ["--steps=2", "--save_freq=2"],
+           "output_dir": str(tmp_path / "run"), "cache_dir": str(tmp_path / "cache")})  # fmt: skip
+    spec = {"checkpoint": str(tmp_path / "run" / "checkpoints" / "last" / "pretrained_model"), "task": "PointMaze_Ring-v3",
+            "episodes": 2, "batch_size": 2, "episode_length": 20, "return_episode_data": True}  # fmt: skip
+
+    calls = iter(range(100))
+
+    def actions(start_seed: int) -> torch.Tensor:
+        torch.manual_seed(next(calls))  # whatever the global RNG held before must not matter
+        result, info = run_evaluation({**spec, "start_seed": start_seed})
+        assert result["start_seed"] == start_seed and len(result["per_episode_success"]) == 2
+        return info["episodes"]["action"]
+
+    first = actions(1000)
+    assert torch.equal(first, actions(1000))  # same seed: the same episodes, action for action
+    assert not torch.equal(first, actions(1001))  # another seed: other noise, other actions

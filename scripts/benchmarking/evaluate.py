@@ -3,7 +3,7 @@
 `evaluate` builds the env, policy and processors the way `lerobot-eval` does (`make_env`,
 `make_policy` from the checkpoint, `make_pre_post_processors` with the checkpoint's processors,
 `make_env_pre_post_processors`) and calls LeRobot's own `eval_policy`, so success is lerobot-eval's
-`pc_success` for the same seeds. Sampler overrides (`num_inference_steps`, `guidance_scale`, ...) are set
+`pc_success` for the same seeds, seeded the way lerobot-eval seeds (see `run_evaluation`). Sampler overrides (`num_inference_steps`, `guidance_scale`, ...) are set
 on the loaded config, the way `--policy.<field>=` would.
 
 Run as a subprocess per evaluation (`python -m benchmarking.evaluate SPEC.json` from scripts/).
@@ -63,27 +63,52 @@ def ring_routes(episodes: dict, n: int) -> list[str]:
     return routes
 
 
-def evaluate(spec: dict) -> dict:
+def run_evaluation(spec: dict) -> tuple[dict, dict]:
+    """(result, eval_policy's info) for one evaluation spec, seeded and ordered as `lerobot-eval` does it.
+
+    `lerobot-eval` calls `set_seed(cfg.seed)` before it makes the envs and the policy, and uses the same
+    number as the first env seed; the policy's sampling noise then comes from that seeded global RNG, so
+    two evaluations of one checkpoint give the same episodes. Spec keys: checkpoint, task, episodes,
+    out, and optionally start_seed (1000, lerobot-eval's default seed), batch_size, overrides,
+    episode_length, return_episode_data.
+    """
     from lerobot.envs import close_envs, make_env, make_env_pre_post_processors
     from lerobot.scripts.lerobot_eval import eval_policy
+    from lerobot.utils.random_utils import set_seed
 
     torch.set_num_threads(1)
-    policy, pre, post = load_policy(Path(spec["checkpoint"]), spec.get("overrides"))
+    start_seed = spec.get("start_seed", 1000)
+    set_seed(start_seed)
     env_cfg = env_config(spec["task"])
+    if spec.get("episode_length"):
+        env_cfg.episode_length = spec["episode_length"]
     envs = make_env(env_cfg, n_envs=spec.get("batch_size", 10))
     env = next(iter(next(iter(envs.values())).values()))
+    policy, pre, post = load_policy(Path(spec["checkpoint"]), spec.get("overrides"))
     env_pre, env_post = make_env_pre_post_processors(env_cfg=env_cfg, policy_cfg=policy.config)
     routes = spec["task"].startswith("PointMaze_Ring")
     n = spec["episodes"]
     with torch.no_grad():
-        info = eval_policy(env, policy, env_pre, env_post, pre, post, n_episodes=n,
-                           start_seed=spec.get("start_seed", 1000), return_episode_data=routes)  # fmt: skip
+        info = eval_policy(env, policy, env_pre, env_post, pre, post, n_episodes=n, start_seed=start_seed,
+                           return_episode_data=routes or spec.get("return_episode_data", False))  # fmt: skip
     close_envs(envs)
     successes = [bool(e["success"]) for e in info["per_episode"]][:n]
-    result = {"success": float(np.mean(successes)), "episodes": len(successes), "overrides": spec.get("overrides", {})}
+    result = {
+        "success": float(np.mean(successes)),
+        "episodes": len(successes),
+        "start_seed": start_seed,
+        "per_episode_success": successes,
+        "overrides": spec.get("overrides", {}),
+    }
     if routes:
         sides = ring_routes(info["episodes"], n)
         result["routes"] = {s: sides.count(s) for s in ("left", "right", "middle", "none")}
+    return result, info
+
+
+def evaluate(spec: dict) -> dict:
+    """Evaluate one spec (see :func:`run_evaluation`) and write its result to spec["out"]."""
+    result, _ = run_evaluation(spec)
     Path(spec["out"]).write_text(json.dumps(result, indent=2))
     return result
 

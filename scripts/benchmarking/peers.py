@@ -14,7 +14,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 
-# The benchmark's tasks: the ready configs named by the issue (ring first: it is also the two-route test).
+# The benchmark's tasks: four of the ready configs (ring first: it is also the two-route test).
 TASKS = ["PointMaze_Ring-v3", "FetchPush-v4", "FetchPickAndPlace-v4", "PointMaze_Medium-v3"]
 
 _UNET = ["--policy.down_dims=[64,128,256]"]
