@@ -14,13 +14,19 @@ Inside one step, with i the step index, ᾱ = ᾱ_i, ᾱ' = ᾱ_{i-1} (1 for i =
         x_{i-1} = sqrt(ᾱ') x̂_0 + sqrt(1 - ᾱ' - σ_i²) ε̂ + σ_i z,
         σ_i = η · sqrt((1 - ᾱ') / (1 - ᾱ)) · sqrt(1 - ᾱ / ᾱ')                              (eq. 16)
 
-No noise is added at the last step (i = 0). With ``clip_sample`` the predicted x̂_0 is clamped to
-[-clip_sample_range, clip_sample_range] before it is used; ε̂ is the model's (as in diffusers).
+No noise is added at the last step (i = 0).
+
+``clip_sample``: x̂_0 is clamped to [-r, r] (r = clip_sample_range) before it is used, and DDIM's ε̂ is then
+the one the clamped x̂_0 implies, ε̂ = (x_i - sqrt(ᾱ) x̂_0) / sqrt(1 - ᾱ) (improved-diffusion's choice), so
+that (x̂_0, ε̂) still explain x_i = sqrt(ᾱ) x̂_0 + sqrt(1 - ᾱ) ε̂ and the step stays on the DDIM path of
+that x̂_0. diffusers instead keeps the model's ε̂, which for x_0-prediction is ε̂ = (x_i - sqrt(ᾱ) x̂_0^raw)
+/ sqrt(1 - ᾱ) from the unclamped x̂_0: where the clamp bites, it steps towards the clamped x̂_0 with the
+noise direction of the unclamped one. Where no entry is clamped the two are the same step. DDPM's step
+uses x̂_0 and x_i only, so the choice does not arise there.
 """
 
 from __future__ import annotations
 
-import enum
 import math
 from collections.abc import Callable
 from typing import Protocol
@@ -28,40 +34,23 @@ from typing import Protocol
 import torch
 from torch import Tensor
 
-from lerobot_ddpm_head.schedule import NoiseSchedule, PredictionType
+from lerobot_ddpm_head.enums import ConfigEnum
+from lerobot_ddpm_head.schedule import NoiseSchedule, PredictionType, split
 
 Denoiser = Callable[[Tensor, Tensor], Tensor]
 
 
-class DdpmVariance(enum.Enum):
+class DdpmVariance(ConfigEnum, field="ddpm_variance", noun="DDPM variance"):
     """The variance σ_i² of a DDPM step; Ho et al. found both to work about equally (§3.2)."""
 
     BETA = "beta"  # σ² = β_t: optimal for x_0 ~ N(0, I); diffusers' "fixed_large"
     POSTERIOR = "posterior"  # σ² = β̃_t: optimal for a deterministic x_0; diffusers' "fixed_small"
-
-    @classmethod
-    def parse(cls, name: str) -> DdpmVariance:
-        try:
-            return cls(name)
-        except ValueError:
-            valid = ", ".join(repr(m.value) for m in cls)
-            raise ValueError(f"ddpm_variance={name!r} is not a known DDPM variance; use one of {valid}.") from None
 
 
 class StepFn(Protocol):
     def __call__(
         self, schedule: NoiseSchedule, i: int, x_t: Tensor, model_output: Tensor, noise: Tensor | None
     ) -> Tensor: ...
-
-
-def _predict(
-    ab: float, x_t: Tensor, model_output: Tensor, prediction_type: PredictionType, clip_sample_range: float | None
-) -> tuple[Tensor, Tensor]:
-    """(x̂_0, ε̂) at noise level ᾱ, x̂_0 clamped when a clip range is given."""
-    pred_x0, pred_eps = NoiseSchedule.split_scalar(model_output, x_t, ab, prediction_type)
-    if clip_sample_range is not None:
-        pred_x0 = pred_x0.clamp(-clip_sample_range, clip_sample_range)
-    return pred_x0, pred_eps
 
 
 def ddpm_step(
@@ -75,10 +64,14 @@ def ddpm_step(
     variance: DdpmVariance = DdpmVariance.POSTERIOR,
     clip_sample_range: float | None = None,
 ) -> Tensor:
-    """One ancestral step x_i -> x_{i-1}, a draw from p_θ(x_{i-1} | x_i) = q(x_{i-1} | x_i, x̂_0)."""
+    """One ancestral step x_i -> x_{i-1}, a draw from p_θ(x_{i-1} | x_i) = q(x_{i-1} | x_i, x̂_0).
+
+    The posterior mean uses x̂_0 (clamped with a clip range) and x_i only; ε̂ is not needed."""
     ab, ab_prev = schedule.ab64[i], schedule.ab_prev64[i]
     beta = 1.0 - ab / ab_prev
-    pred_x0, _ = _predict(ab, x_t, model_output, prediction_type, clip_sample_range)
+    pred_x0, _ = split(model_output, x_t, math.sqrt(ab), math.sqrt(1.0 - ab), prediction_type)
+    if clip_sample_range is not None:
+        pred_x0 = pred_x0.clamp(-clip_sample_range, clip_sample_range)
     # posterior mean coefficients (DDPM eq. 7), in double precision
     coef_x0 = math.sqrt(ab_prev) * beta / (1.0 - ab)
     coef_xt = math.sqrt(1.0 - beta) * (1.0 - ab_prev) / (1.0 - ab)
@@ -100,11 +93,21 @@ def ddim_step(
     eta: float = 0.0,
     clip_sample_range: float | None = None,
 ) -> Tensor:
-    """One DDIM step x_i -> x_{i-1} (Song et al. eq. 12). η = 0: deterministic; η = 1: DDPM's β̃ variance."""
+    """One DDIM step x_i -> x_{i-1} (Song et al. eq. 12). η = 0: deterministic; η = 1: DDPM's β̃ variance.
+
+    With a clip range, ε̂ is the one implied by the clamped x̂_0 (see the module docstring), which makes the
+    step an affine function of (x̂_0, x_i): sqrt(ᾱ') x̂_0 + c (x_i - a x̂_0) / s = (sqrt(ᾱ') - c a / s) x̂_0 + (c / s) x_i.
+    """
     ab, ab_prev = schedule.ab64[i], schedule.ab_prev64[i]
-    pred_x0, pred_eps = _predict(ab, x_t, model_output, prediction_type, clip_sample_range)
+    a, s = math.sqrt(ab), math.sqrt(1.0 - ab)
+    pred_x0, pred_eps = split(model_output, x_t, a, s, prediction_type)
     sigma2 = (eta**2) * (1.0 - ab_prev) / (1.0 - ab) * (1.0 - ab / ab_prev)  # eq. 16
-    x_prev = math.sqrt(ab_prev) * pred_x0 + math.sqrt(max(1.0 - ab_prev - sigma2, 0.0)) * pred_eps
+    c = math.sqrt(max(1.0 - ab_prev - sigma2, 0.0))  # the weight of ε̂, "direction pointing to x_t"
+    if clip_sample_range is None:
+        x_prev = math.sqrt(ab_prev) * pred_x0 + c * pred_eps
+    else:
+        pred_x0 = pred_x0.clamp(-clip_sample_range, clip_sample_range)
+        x_prev = (math.sqrt(ab_prev) - c * a / s) * pred_x0 + (c / s) * x_t
     if sigma2 > 0 and noise is not None:
         x_prev = x_prev + math.sqrt(sigma2) * noise
     return x_prev

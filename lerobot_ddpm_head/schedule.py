@@ -19,14 +19,15 @@ Everything is built in float64 and stored as float32.
 
 from __future__ import annotations
 
-import enum
 import math
 
 import torch
 from torch import Tensor, nn
 
+from lerobot_ddpm_head.enums import ConfigEnum
 
-class BetaSchedule(enum.Enum):
+
+class BetaSchedule(ConfigEnum, field="beta_schedule", noun="noise schedule", aliases={"cosine": "squaredcos_cap_v2"}):
     """How beta_t grows with t. Values are the names used by LeRobot's `diffusion` config (and diffusers)."""
 
     LINEAR = "linear"
@@ -35,48 +36,25 @@ class BetaSchedule(enum.Enum):
     SQUAREDCOS_CAP_V2 = "squaredcos_cap_v2"
     SIGMOID = "sigmoid"
 
-    @classmethod
-    def parse(cls, name: str) -> BetaSchedule:
-        aliases = {"cosine": cls.SQUAREDCOS_CAP_V2}
-        if name in aliases:
-            return aliases[name]
-        try:
-            return cls(name)
-        except ValueError:
-            valid = ", ".join(repr(m.value) for m in cls) + ", 'cosine'"
-            raise ValueError(f"beta_schedule={name!r} is not a known noise schedule; use one of {valid}.") from None
 
-
-class PredictionType(enum.Enum):
+class PredictionType(ConfigEnum, field="prediction_type", noun="prediction target"):
     """What the denoiser is trained to output."""
 
     EPSILON = "epsilon"  # the added noise ε (Ho et al.)
     SAMPLE = "sample"  # the clean sample x_0
     V_PREDICTION = "v_prediction"  # v = sqrt(ᾱ) ε - sqrt(1 - ᾱ) x_0 (Salimans & Ho, 2022)
 
-    @classmethod
-    def parse(cls, name: str) -> PredictionType:
-        try:
-            return cls(name)
-        except ValueError:
-            valid = ", ".join(repr(m.value) for m in cls)
-            raise ValueError(f"prediction_type={name!r} is not a known prediction target; use one of {valid}.") from None
 
+class TimestepSpacing(ConfigEnum, field="timestep_spacing", noun="spacing"):
+    """Which of the T training timesteps a sampler with n < T steps visits (diffusers' names).
 
-class TimestepSpacing(enum.Enum):
-    """Which of the T training timesteps a sampler with n < T steps visits (diffusers' names)."""
+    The comments give step k of n; round(·) rounds halves to even (numpy's rule, which diffusers uses) and
+    :func:`spaced_timesteps` computes it in exact integer arithmetic.
+    """
 
-    LEADING = "leading"  # 0, T//n, 2·T//n, ...            (DDIM paper; diffusers' default)
-    TRAILING = "trailing"  # ..., T - 1 - T/n, T - 1        (always ends at the noisiest step)
-    LINSPACE = "linspace"  # round(linspace(0, T - 1, n))
-
-    @classmethod
-    def parse(cls, name: str) -> TimestepSpacing:
-        try:
-            return cls(name)
-        except ValueError:
-            valid = ", ".join(repr(m.value) for m in cls)
-            raise ValueError(f"timestep_spacing={name!r} is not a known spacing; use one of {valid}.") from None
+    LEADING = "leading"  # k · (T // n), k = 0..n-1                 (DDIM paper; diffusers' default)
+    TRAILING = "trailing"  # round(j · T / n) - 1, j = 1..n        (always ends at the noisiest step T - 1)
+    LINSPACE = "linspace"  # round(k · (T - 1) / (n - 1)), k = 0..n-1
 
 
 def make_betas(
@@ -99,28 +77,61 @@ def make_betas(
     raise AssertionError(schedule)
 
 
+def _round_div(p: Tensor, q: int) -> Tensor:
+    """round(p / q) for non-negative integer tensors p and an integer q > 0, halves to even (as numpy rounds),
+    in exact integer arithmetic."""
+    d, r = p // q, p % q
+    return d + ((2 * r > q) | ((2 * r == q) & (d % 2 == 1))).long()
+
+
 def spaced_timesteps(num_train_timesteps: int, num_inference_steps: int, spacing: TimestepSpacing) -> Tensor:
-    """The increasing training timesteps (long, shape (n,)) that a sampler with n steps visits."""
+    """The increasing training timesteps (long, shape (n,)) that a sampler with n steps visits.
+
+    Built from an integer index with integer arithmetic (see :class:`TimestepSpacing`), so every 1 <= n <= T
+    gives n distinct steps in [0, T - 1]. diffusers computes the same values with float `arange`/`linspace`,
+    which can land on the other side of an exact half (e.g. T = 100, n = 24: 12.5 -> 13) and, for
+    'trailing', sometimes yields n + 1 values, the last one -1 (T = 100, n = 29, 31, 58, 62, 97).
+    """
     T, n = num_train_timesteps, num_inference_steps
     if not 1 <= n <= T:
         raise ValueError(f"num_inference_steps={n} must be between 1 and num_train_timesteps={T}.")
+    k = torch.arange(n, dtype=torch.long)
     if spacing is TimestepSpacing.LEADING:
-        t = torch.arange(n, dtype=torch.float64) * (T // n)
+        t = k * (T // n)
     elif spacing is TimestepSpacing.TRAILING:
-        t = torch.round(torch.arange(T, 0, -T / n, dtype=torch.float64)).flip(0) - 1
+        t = _round_div((k + 1) * T, n) - 1
     elif spacing is TimestepSpacing.LINSPACE:
-        t = torch.round(torch.linspace(0, T - 1, n, dtype=torch.float64))
+        t = _round_div(k * (T - 1), n - 1) if n > 1 else k
     else:  # pragma: no cover
         raise AssertionError(spacing)
-    t = t.long()
-    if len(torch.unique(t)) != n:  # pragma: no cover - cannot happen for 1 <= n <= T
-        raise ValueError(f"{spacing.value!r} spacing gives repeated timesteps for n={n}, T={T}.")
+    # Consecutive exact values differ by T/n >= 1 (leading: T//n >= 1, linspace: (T-1)/(n-1) >= 1), and
+    # rounding keeps a gap >= 1 a gap >= 1: the steps are strictly increasing inside [0, T - 1].
+    assert int(t[0]) >= 0 and int(t[-1]) <= T - 1 and bool((t[1:] > t[:-1]).all()), (spacing, T, n)
     return t
 
 
 def _extract(a: Tensor, i: Tensor, ndim: int) -> Tensor:
     """a[i] reshaped to (B, 1, ..., 1) so it broadcasts against a tensor with `ndim` dimensions."""
     return a[i].reshape(-1, *([1] * (ndim - 1)))
+
+
+def split(
+    model_output: Tensor, x_t: Tensor, a: Tensor | float, s: Tensor | float, prediction_type: PredictionType
+) -> tuple[Tensor, Tensor]:
+    """(pred_x0, pred_eps) implied by a denoiser output of the given type at the noise level of x_t.
+
+    With x_t = a x_0 + s ε (a = sqrt(ᾱ), s = sqrt(1 - ᾱ), a² + s² = 1):
+      ε-prediction: x_0 = (x_t - s ε) / a
+      x_0-prediction: ε = (x_t - a x_0) / s
+      v-prediction: x_0 = a x_t - s v,  ε = s x_t + a v
+    a and s are Python floats (one level for every row: what a sampler step has, computed in double precision
+    and costing no tensor op) or tensors that broadcast against x_t (a level per row: training).
+    """
+    if prediction_type is PredictionType.EPSILON:
+        return (x_t - s * model_output) / a, model_output
+    if prediction_type is PredictionType.SAMPLE:
+        return model_output, (x_t - a * model_output) / s
+    return a * x_t - s * model_output, s * x_t + a * model_output
 
 
 class NoiseSchedule(nn.Module):
@@ -211,9 +222,10 @@ class NoiseSchedule(nn.Module):
 
         x0, eps: (B, ...); i: (B,) step indices.
         """
-        return _extract(self.sqrt_alphas_cumprod, i, x0.ndim) * x0 + _extract(
-            self.sqrt_one_minus_alphas_cumprod, i, x0.ndim
-        ) * eps
+        return (
+            _extract(self.sqrt_alphas_cumprod, i, x0.ndim) * x0
+            + _extract(self.sqrt_one_minus_alphas_cumprod, i, x0.ndim) * eps
+        )
 
     # ------------------------------------------------------------------ conversions between targets
     def training_target(self, x0: Tensor, eps: Tensor, i: Tensor, prediction_type: PredictionType) -> Tensor:
@@ -226,37 +238,19 @@ class NoiseSchedule(nn.Module):
 
     def velocity(self, x0: Tensor, eps: Tensor, i: Tensor) -> Tensor:
         """v = sqrt(ᾱ_t) ε - sqrt(1 - ᾱ_t) x_0."""
-        return _extract(self.sqrt_alphas_cumprod, i, x0.ndim) * eps - _extract(
-            self.sqrt_one_minus_alphas_cumprod, i, x0.ndim
-        ) * x0
+        return (
+            _extract(self.sqrt_alphas_cumprod, i, x0.ndim) * eps
+            - _extract(self.sqrt_one_minus_alphas_cumprod, i, x0.ndim) * x0
+        )
 
-    def split(self, model_output: Tensor, x_t: Tensor, i: Tensor, prediction_type: PredictionType) -> tuple[Tensor, Tensor]:
-        """(pred_x0, pred_eps) implied by a denoiser output of the given type at step i.
-
-        With x_t = a x_0 + s ε (a = sqrt(ᾱ), s = sqrt(1 - ᾱ), a² + s² = 1):
-          ε-prediction: x_0 = (x_t - s ε) / a
-          x_0-prediction: ε = (x_t - a x_0) / s
-          v-prediction: x_0 = a x_t - s v,  ε = s x_t + a v
-        """
+    def split(
+        self, model_output: Tensor, x_t: Tensor, i: Tensor, prediction_type: PredictionType
+    ) -> tuple[Tensor, Tensor]:
+        """(pred_x0, pred_eps) implied by a denoiser output of the given type at step indices i (B,): :func:`split`
+        with a = sqrt(ᾱ_i), s = sqrt(1 - ᾱ_i) looked up per row."""
         a = _extract(self.sqrt_alphas_cumprod, i, x_t.ndim)
         s = _extract(self.sqrt_one_minus_alphas_cumprod, i, x_t.ndim)
-        if prediction_type is PredictionType.EPSILON:
-            return (x_t - s * model_output) / a, model_output
-        if prediction_type is PredictionType.SAMPLE:
-            return model_output, (x_t - a * model_output) / s
-        return a * x_t - s * model_output, s * x_t + a * model_output
-
-    @staticmethod
-    def split_scalar(
-        model_output: Tensor, x_t: Tensor, ab: float, prediction_type: PredictionType
-    ) -> tuple[Tensor, Tensor]:
-        """:meth:`split` for one noise level ᾱ given as a Python float (every row at the same step)."""
-        a, s = math.sqrt(ab), math.sqrt(1.0 - ab)
-        if prediction_type is PredictionType.EPSILON:
-            return (x_t - s * model_output) / a, model_output
-        if prediction_type is PredictionType.SAMPLE:
-            return model_output, (x_t - a * model_output) / s
-        return a * x_t - s * model_output, s * x_t + a * model_output
+        return split(model_output, x_t, a, s, prediction_type)
 
     def score(self, eps: Tensor, i: Tensor) -> Tensor:
         """∇_x log q(x_t) ≈ -ε / sqrt(1 - ᾱ_t): noise prediction and score matching are one object."""

@@ -1,10 +1,12 @@
 """Samplers against diffusers' schedulers (a test-only oracle) and exactly solvable cases."""
 
+import math
+
 import pytest
 import torch
 
 from lerobot_ddpm_head.samplers import DdpmVariance, ddim_sample, ddim_step, ddpm_sample, ddpm_step
-from lerobot_ddpm_head.schedule import NoiseSchedule, PredictionType
+from lerobot_ddpm_head.schedule import NoiseSchedule, PredictionType, TimestepSpacing, spaced_timesteps, split
 
 diffusers = pytest.importorskip("diffusers")
 
@@ -86,12 +88,15 @@ def test_ddpm_steps_match_diffusers(beta_schedule, ptype, spacing, variance, cli
 
 @pytest.mark.parametrize("beta_schedule", ["linear", "scaled_linear", "squaredcos_cap_v2"])
 @pytest.mark.parametrize("ptype", ["epsilon", "sample", "v_prediction"])
-@pytest.mark.parametrize("spacing,n", [("leading", 10), ("leading", 7), ("trailing", 10), ("trailing", 4), ("linspace", 100)])
+@pytest.mark.parametrize(
+    "spacing,n", [("leading", 10), ("leading", 7), ("trailing", 10), ("trailing", 4), ("linspace", 100)]
+)
 @pytest.mark.parametrize("eta", [0.0, 0.5, 1.0])
 @pytest.mark.parametrize("clip", [None, 1.0])
 def test_ddim_steps_match_diffusers(beta_schedule, ptype, spacing, n, eta, clip):
     """Every spacing both support: diffusers' DDIM steps from t to t - T//n, which is the visited previous
-    step for 'leading', for 'trailing' when n divides T, and for 'linspace' only when n = T."""
+    step for 'leading', for 'trailing' when n divides T, and for 'linspace' only when n = T. With clipping,
+    diffusers' `use_clipped_model_output=True` is our choice: ε̂ recomputed from the clamped x̂_0."""
     ref = diffusers.DDIMScheduler(
         num_train_timesteps=T, beta_schedule=beta_schedule, prediction_type=ptype, timestep_spacing=spacing,
         clip_sample=clip is not None, clip_sample_range=clip or 1.0,
@@ -106,10 +111,78 @@ def test_ddim_steps_match_diffusers(beta_schedule, ptype, spacing, n, eta, clip)
         out = _model_output(t)
         noise = torch.randn(SHAPE, generator=torch.Generator().manual_seed(t))
         variance_noise = noise.double() if eta > 0 else None
-        expected = ref.step(out.double(), t, x.double(), eta=eta, variance_noise=variance_noise).prev_sample
+        expected = ref.step(
+            out.double(), t, x.double(), eta=eta, variance_noise=variance_noise, use_clipped_model_output=True
+        ).prev_sample
         got = ddim_step(sched, i, x, out, noise, prediction_type=PredictionType(ptype), eta=eta, clip_sample_range=clip)
         torch.testing.assert_close(got.double(), expected, atol=1e-5, rtol=F32)
         x = expected.float()
+
+
+@pytest.mark.parametrize("T_", [100, 1000])
+@pytest.mark.parametrize("spacing", ["leading", "trailing", "linspace"])
+def test_spaced_timesteps_match_diffusers_for_every_step_count(spacing, T_):
+    """diffusers builds the steps with float arange/linspace; ours are exact. Two kinds of n differ, and are
+    checked for what they are instead of skipped: (1) 'trailing' n where diffusers' arange(T, 0, -T/n) yields
+    n + 1 values, the extra one -1 (T = 100: n = 29, 31, 58, 62, 97): the other n must be ours; (2) positions
+    whose exact value is a half (j·T/n or k·(T - 1)/(n - 1) = m + 1/2), where diffusers' float lands on either
+    side of the tie and ours rounds to even: there the two may differ by one, nowhere else."""
+    ref = diffusers.DDIMScheduler(num_train_timesteps=T_, timestep_spacing=spacing)
+    extra = []
+    for n in range(1, T_ + 1):
+        ref.set_timesteps(n)
+        theirs = ref.timesteps.flip(0).long()
+        if len(theirs) == n + 1:
+            assert spacing == "trailing" and int(theirs[0]) == -1, (n, theirs)
+            extra.append(n)
+            theirs = theirs[1:]
+        ours = spaced_timesteps(T_, n, TimestepSpacing(spacing))
+        k = torch.arange(n)
+        if spacing == "trailing":
+            num, den = (k + 1) * T_, n
+        elif spacing == "linspace" and n > 1:
+            num, den = k * (T_ - 1), n - 1
+        else:
+            num, den = k, 1  # leading is exact in both
+        tie = (2 * num) % den == 0
+        tie &= num % den != 0
+        assert torch.equal(ours[~tie], theirs[~tie]), n
+        assert bool(((ours - theirs)[tie].abs() <= 1).all()), n
+    if spacing == "trailing":
+        assert extra, "diffusers' arange no longer yields n + 1 steps: the note in spaced_timesteps is stale"
+
+
+def test_clipped_ddim_step_uses_the_eps_that_the_clamped_x0_implies():
+    """Where the clamp bites, x_{i-1} = sqrt(ᾱ') x̂_0c + sqrt(1 - ᾱ' - σ²) (x_i - sqrt(ᾱ) x̂_0c) / sqrt(1 - ᾱ) + σ z,
+    x̂_0c = clamp(x̂_0), not the diffusers default that keeps the model's ε̂ (a different step)."""
+    sched = NoiseSchedule.make("squaredcos_cap_v2", T).for_inference(10, "trailing")
+    x = torch.randn(SHAPE, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    z = torch.randn(SHAPE, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    for ptype in PredictionType:
+        out = 3 * torch.randn(SHAPE, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
+        for i, eta in ((7, 0.0), (7, 0.5), (3, 1.0)):
+            ab, ab_prev = sched.ab64[i], sched.ab_prev64[i]
+            a, s = math.sqrt(ab), math.sqrt(1 - ab)
+            x0, eps = split(out, x, a, s, ptype)
+            assert bool((x0.abs() > 1).any()) and bool((x0.abs() < 1).any())  # the clamp bites, somewhere
+            x0c = x0.clamp(-1, 1)
+            sigma2 = eta**2 * (1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev)
+            c = math.sqrt(1 - ab_prev - sigma2)
+            expected = math.sqrt(ab_prev) * x0c + c * (x - a * x0c) / s + math.sqrt(sigma2) * z
+            got = ddim_step(sched, i, x, out, z, prediction_type=ptype, eta=eta, clip_sample_range=1.0)
+            torch.testing.assert_close(got, expected, atol=1e-12, rtol=1e-12)
+            with_model_eps = math.sqrt(ab_prev) * x0c + c * eps + math.sqrt(sigma2) * z
+            assert not torch.allclose(got, with_model_eps, atol=1e-3), (ptype, i)
+
+
+def test_clipping_changes_nothing_where_no_entry_is_clamped():
+    sched = NoiseSchedule.make("linear", T).for_inference(10, "leading")
+    x = 0.3 * torch.randn(SHAPE, generator=torch.Generator().manual_seed(0))
+    out = 0.5 * torch.rand(SHAPE, generator=torch.Generator().manual_seed(1))  # x̂_0 inside [-1, 1]
+    for step in (ddim_step, ddpm_step):
+        clipped = step(sched, 4, x, out, None, prediction_type=PredictionType.SAMPLE, clip_sample_range=1.0)
+        plain = step(sched, 4, x, out, None, prediction_type=PredictionType.SAMPLE, clip_sample_range=None)
+        torch.testing.assert_close(clipped, plain, atol=1e-6, rtol=1e-6)
 
 
 def test_oracle_eps_recovers_x0_in_one_ddim_step():

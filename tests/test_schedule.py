@@ -89,6 +89,35 @@ def test_trailing_spacing_starts_at_the_noisiest_step():
     assert spaced_timesteps(100, 10, TimestepSpacing.LEADING).tolist() == list(range(0, 100, 10))
 
 
+@pytest.mark.parametrize("T", [100, 1000])
+@pytest.mark.parametrize("spacing", list(TimestepSpacing))
+def test_every_step_count_gives_n_distinct_increasing_steps_inside_the_training_range(spacing, T):
+    """Every 1 <= n <= T, including the n where a float arange(T, 0, -T/n) yields n + 1 values (T = 100:
+    n = 29, 31, 58, 62, 97), which used to crash the default 'trailing' sampler."""
+    for n in range(1, T + 1):
+        t = spaced_timesteps(T, n, spacing)
+        assert t.dtype == torch.long and t.shape == (n,), (n, t)
+        assert int(t[0]) >= 0 and int(t[-1]) <= T - 1, (n, t)
+        assert bool((t[1:] > t[:-1]).all()), (n, t)
+        if spacing is TimestepSpacing.TRAILING:
+            assert int(t[-1]) == T - 1, n
+        if spacing is TimestepSpacing.LINSPACE:
+            assert int(t[0]) == 0 and (n == 1 or int(t[-1]) == T - 1), n
+
+
+@pytest.mark.parametrize("n", [29, 31, 58, 62, 97])
+def test_the_default_sampler_runs_at_step_counts_a_float_arange_got_wrong(n):
+    sched = NoiseSchedule.make("squaredcos_cap_v2", 100).for_inference(n, "trailing")
+    assert len(sched) == n and int(sched.timesteps[-1]) == 99 and int(sched.timesteps[0]) >= 0
+
+
+def test_spacings_round_exact_halves_to_even():
+    # 'trailing', T = 100, n = 8: j·T/n = 12.5, 25, 37.5, 50, 62.5, 75, 87.5, 100 -> 12, 25, 38, 50, 62, ... - 1
+    assert spaced_timesteps(100, 8, TimestepSpacing.TRAILING).tolist() == [11, 24, 37, 49, 61, 74, 87, 99]
+    # 'linspace', T = 100, n = 3: 0, 49.5, 99 -> 0, 50, 99
+    assert spaced_timesteps(100, 3, TimestepSpacing.LINSPACE).tolist() == [0, 50, 99]
+
+
 def test_respacing_composes():
     full = NoiseSchedule.make("linear", 100)
     twice = full.respace(torch.arange(0, 100, 2)).respace(torch.arange(0, 50, 5))
@@ -98,9 +127,33 @@ def test_respacing_composes():
 
 
 def test_bad_names_and_steps_give_errors_that_name_the_fix():
-    with pytest.raises(ValueError, match="beta_schedule='cosin'.*squaredcos_cap_v2"):
+    with pytest.raises(
+        ValueError,
+        match="^`beta_schedule`='cosin' is not a known noise schedule; use one of .*'squaredcos_cap_v2'.*'cosine'",
+    ):
         BetaSchedule.parse("cosin")
-    with pytest.raises(ValueError, match="prediction_type='eps'.*'epsilon'"):
+    with pytest.raises(
+        ValueError, match="^`prediction_type`='eps' is not a known prediction target; use one of 'epsilon'"
+    ):
         PredictionType.parse("eps")
+    with pytest.raises(ValueError, match="^`timestep_spacing`='even' is not a known spacing; use one of 'leading'"):
+        TimestepSpacing.parse("even")
     with pytest.raises(ValueError, match="num_inference_steps=101 must be between 1 and num_train_timesteps=100"):
         spaced_timesteps(100, 101, TimestepSpacing.LEADING)
+
+
+def test_the_cosine_alias_parses_to_squaredcos_cap_v2_and_members_parse_to_themselves():
+    assert BetaSchedule.parse("cosine") is BetaSchedule.SQUAREDCOS_CAP_V2
+    assert BetaSchedule("cosine") is BetaSchedule.SQUAREDCOS_CAP_V2  # the alias resolves in Enum lookup too
+    for enum_cls in (BetaSchedule, PredictionType, TimestepSpacing):
+        assert all(enum_cls.parse(m.value) is m for m in enum_cls)
+
+
+@pytest.mark.parametrize("bad", [None, 3, ["linear"], "Linear", ""])
+def test_a_value_of_any_type_is_refused_with_a_one_line_value_error_naming_the_field(bad):
+    with pytest.raises(ValueError) as info:
+        BetaSchedule.parse(bad)
+    message = str(info.value)
+    assert message.startswith(f"`beta_schedule`={bad!r} is not a known") and "\n" not in message
+    with pytest.raises(ValueError, match="^`my_field`="):
+        BetaSchedule.parse(bad, field="my_field")
