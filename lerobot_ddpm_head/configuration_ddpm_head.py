@@ -49,8 +49,17 @@ class DdpmHeadConfig(PreTrainedConfig):
 
     Classifier-free guidance: in training the condition named by ``guidance_condition`` (the whole
     ``observation``, or only the ``goal`` = ``observation.environment_state``) is replaced by a learned null
-    embedding with probability ``condition_dropout_prob``; at sampling ε = ε_∅ + s (ε_c - ε_∅) with
-    s = ``guidance_scale`` (s = 1: plain conditional sampling, one network call per step).
+    embedding with probability ``condition_dropout_prob``; at sampling the network output f (ε, x_0 or v,
+    whichever ``prediction_type`` says) is guided as f = f_∅ + s (f_c - f_∅) with s = ``guidance_scale``
+    (s = 1: plain conditional sampling, one network call per step). At a fixed x_t each of ε, x_0 and v is
+    an affine function of the others, so guiding any one of them guides the other two the same way.
+    ``guidance_condition`` and ``condition_dropout_prob`` are training-time properties: loading a
+    checkpoint refuses a ``guidance_condition`` other than the trained one, and a ``guidance_scale`` != 1 on
+    a checkpoint trained without condition dropout (``validation.check_trained_fields``).
+
+    ``drop_n_last_frames`` (read by LeRobot's ``EpisodeAwareSampler``): None means
+    horizon - n_action_steps - n_obs_steps + 1 (at least 0), filled in at construction, so the saved config
+    holds the number; an explicit value is kept.
     """
 
     # ---------------------------------------------------------------- inputs / output structure
@@ -68,7 +77,8 @@ class DdpmHeadConfig(PreTrainedConfig):
         }
     )
     # The last frames of an episode would mostly see copy-padded action chunks (LeRobot's sampler drops them).
-    drop_n_last_frames: int = 7  # horizon - n_action_steps - n_obs_steps + 1
+    # None: horizon - n_action_steps - n_obs_steps + 1 (7 with the defaults), set in __post_init__.
+    drop_n_last_frames: int | None = None
 
     # ---------------------------------------------------------------- vision (same names as `diffusion`)
     vision_backbone: str = "resnet18"
@@ -141,6 +151,8 @@ class DdpmHeadConfig(PreTrainedConfig):
         super().__post_init__()
         try:
             self._validate_fields()
+            if self.drop_n_last_frames is None:
+                self.drop_n_last_frames = max(self.horizon - self.n_action_steps - self.n_obs_steps + 1, 0)
         except ValueError as e:
             # On the command line draccus replaces this message by "Couldn't instantiate class DdpmHeadConfig
             # using the given arguments"; say it on stderr first so that the user sees the field and the fix.
@@ -217,6 +229,19 @@ class DdpmHeadConfig(PreTrainedConfig):
             raise ValueError(f"`ema_decay`={self.ema_decay} must lie in [0, 1).")
         if not self.vision_backbone.startswith("resnet"):
             raise ValueError(f"`vision_backbone`={self.vision_backbone!r} must be a torchvision ResNet, e.g. 'resnet18'.")
+        if self.drop_n_last_frames is not None and (
+            not isinstance(self.drop_n_last_frames, int) or self.drop_n_last_frames < 0
+        ):
+            raise ValueError(
+                f"`drop_n_last_frames`={self.drop_n_last_frames!r} must be an integer >= 0, or null for "
+                "horizon - n_action_steps - n_obs_steps + 1."
+            )
+        if self.pretrained_backbone_weights is not None and self.use_group_norm:
+            raise ValueError(
+                f"`pretrained_backbone_weights`={self.pretrained_backbone_weights!r} with `use_group_norm`=True would "
+                "replace the loaded BatchNorm layers by freshly initialised GroupNorm; add --policy.use_group_norm=false "
+                "to keep the pretrained weights (or drop pretrained_backbone_weights)."
+            )
         for name in ("resize_shape", "crop_shape"):
             shape = getattr(self, name)
             if shape is not None and (len(shape) != 2 or any(int(d) <= 0 for d in shape)):

@@ -1,4 +1,4 @@
-"""The denoising networks ε_θ(x_t, t, c): timestep embedding, FiLM conditioning, a U-Net and a fast MLP.
+"""The denoising networks f_θ(x_t, t, c) (an ε, x_0 or v predictor): timestep embedding, FiLM conditioning, a U-Net and a fast MLP.
 
 Both networks share one signature::
 
@@ -17,6 +17,9 @@ each denoising step runs only the trunk: ``forward(x, t, c) == forward_condition
 
 * :class:`ConditionalMlp` flattens the chunk and runs a stack of FiLM residual MLP blocks: far fewer
   FLOPs, and a handful of large matrix products, which is what a CPU runs fast at batch size 1.
+
+The networks have no default sizes: they come from ``DdpmHeadConfig`` (one source of truth). They run in
+the dtype of their parameters (``.to(torch.bfloat16)`` works); the caller hands them inputs in that dtype.
 """
 
 from __future__ import annotations
@@ -35,13 +38,18 @@ class SinusoidalPosEmb(nn.Module):
         super().__init__()
         if dim % 2:
             raise ValueError(f"diffusion_step_embed_dim={dim} must be even.")
-        half = dim // 2
-        freqs = torch.exp(-math.log(10000) * torch.arange(half, dtype=torch.float32) / max(half - 1, 1))
-        self.register_buffer("freqs", freqs, persistent=False)
+        self.register_buffer("freqs", self._freqs(dim // 2, torch.device("cpu")), persistent=False)
+
+    @staticmethod
+    def _freqs(half: int, device: torch.device) -> Tensor:
+        return torch.exp(-math.log(10000) * torch.arange(half, dtype=torch.float32, device=device) / max(half - 1, 1))
 
     def forward(self, t: Tensor) -> Tensor:
-        args = t.float()[:, None] * self.freqs[None, :]  # (B, dim/2)
-        return torch.cat([args.sin(), args.cos()], dim=-1)  # (B, dim)
+        """Angles in float32 whatever the module's dtype (ω_k rounded to bf16 would shift t ω_k by up to ~0.2 rad
+        at t = 99); the embedding comes out in the module's dtype (that of `freqs`, cast by `.to(dtype)`)."""
+        freqs = self.freqs if self.freqs.dtype == torch.float32 else self._freqs(len(self.freqs), self.freqs.device)
+        args = t.float()[:, None] * freqs[None, :]  # (B, dim/2)
+        return torch.cat([args.sin(), args.cos()], dim=-1).to(self.freqs.dtype)  # (B, dim)
 
 
 def timestep_encoder(dim: int) -> nn.Sequential:
@@ -103,11 +111,12 @@ class ConditionalUnet1d(nn.Module):
         self,
         action_dim: int,
         cond_dim: int,
-        down_dims: tuple[int, ...] = (64, 128, 256),
-        kernel_size: int = 5,
-        n_groups: int = 8,
-        diffusion_step_embed_dim: int = 128,
-        film_scale: bool = True,
+        *,
+        down_dims: tuple[int, ...],
+        kernel_size: int,
+        n_groups: int,
+        diffusion_step_embed_dim: int,
+        film_scale: bool,
     ):
         super().__init__()
         self.time_encoder = timestep_encoder(diffusion_step_embed_dim)
@@ -157,7 +166,7 @@ class ConditionalUnet1d(nn.Module):
     def condition(self, t: Tensor, cond: Tensor) -> list[Tensor]:
         """Everything that depends on (t, c) only: the FiLM parameters of every block, (B, ·) each.
 
-        A sampler computes them for all its steps in one batch, once per chunk (see `Denoiser.prepare`).
+        A sampler computes them for all its steps in one batch, once per chunk (see :func:`prepare`).
         """
         film = torch.cat([self.time_encoder(t), cond], dim=-1)  # (B, embed + cond_dim)
         return [block.film_params(film) for block in self.blocks()]
@@ -212,9 +221,10 @@ class ConditionalMlp(nn.Module):
         action_dim: int,
         horizon: int,
         cond_dim: int,
-        hidden_dim: int = 512,
-        num_blocks: int = 3,
-        diffusion_step_embed_dim: int = 128,
+        *,
+        hidden_dim: int,
+        num_blocks: int,
+        diffusion_step_embed_dim: int,
     ):
         super().__init__()
         self.horizon, self.action_dim = horizon, action_dim
@@ -261,7 +271,3 @@ def prepare(denoiser: ConditionalMlp | ConditionalUnet1d, cond: Tensor, timestep
         return denoiser.forward_conditioned(x_t, per_step[index[int(t[0])]])
 
     return denoise
-
-
-def count_parameters(module: nn.Module) -> int:
-    return sum(p.numel() for p in module.parameters())

@@ -8,14 +8,21 @@ Batch contract (after LeRobot's preprocessor has normalised it)::
         "observation.image*":            (B, n_obs_steps, 3, H, W)          optional (one key a camera)
         "action":                        (B, horizon, action_dim)           in [-1, 1] (MIN_MAX)
         "action_is_pad":                 (B, horizon)                       bool
-    inference (`select_action`): the same observation keys without the n_obs_steps axis,
-        e.g. "observation.state": (B, state_dim); returns one action (B, action_dim).
+    `select_action` (one control step): the same observation keys without the n_obs_steps axis,
+        e.g. "observation.state": (B, state_dim); returns one action (B, action_dim). The policy keeps the
+        last n_obs_steps observations in its queues (the first one repeated after `reset`).
+    `predict_action_chunk` (called directly, e.g. by LeRobot's asynchronous inference server): the batch
+        carries its own history, (B, n_obs_steps, ...) per observation key, oldest first, and is used as
+        given: the queues are neither read nor changed. A batch without the time axis ((B, state_dim)) is
+        accepted only when n_obs_steps == 1; otherwise it is refused with the shape expected.
+        Returns (B, n_action_steps, action_dim).
+
+Floating-point inputs are cast to the parameters' dtype at the model boundary, so a policy moved to
+bfloat16 accepts the float32 batches LeRobot's normaliser produces.
 
 Only this module knows about batches, queues and normalisation; the maths lives in `schedule`,
 `samplers` and `denoiser`.
 """
-
-from __future__ import annotations
 
 import copy
 from collections import deque
@@ -123,17 +130,39 @@ class DdpmHeadModel(nn.Module):
                 diffusion_step_embed_dim=config.diffusion_step_embed_dim,
             )
         # Classifier-free guidance: the learned "no condition" vector ∅ and which dims of c it replaces.
-        self.null_cond = nn.Parameter(torch.zeros(cond_dim))
+        # Always in the state dict (checkpoints keep their keys), trained only when condition dropout uses it:
+        # a parameter that never gets a gradient has no business in the optimiser's or DDP's view.
+        self.null_cond = nn.Parameter(torch.zeros(cond_dim), requires_grad=config.condition_dropout_prob > 0)
         if config.guidance_condition == "goal":
             self.register_buffer("drop_mask", self.encoder.goal_mask.clone(), persistent=False)
         else:
             self.register_buffer("drop_mask", torch.ones(cond_dim, dtype=torch.bool), persistent=False)
-        # Strings are parsed once, here.
+        # Training-time strings are parsed once, here. The sampler fields (noise_scheduler_type, ddpm_variance,
+        # timestep_spacing, num_inference_steps) are read at each `sample` call, once a chunk: they may be
+        # changed on a loaded policy.
         self.prediction_type = PredictionType.parse(config.prediction_type)
         self.schedule = NoiseSchedule.make(
             config.beta_schedule, config.num_train_timesteps, config.beta_start, config.beta_end
         )
         self._inference_schedules: dict[tuple[int, str], NoiseSchedule] = {}
+
+    # ------------------------------------------------------------------ dtype boundary
+    @property
+    def dtype(self) -> torch.dtype:
+        """The parameters' dtype (float32 unless the policy was moved with `.to(dtype)`)."""
+        return self.null_cond.dtype
+
+    def cast_inputs(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        """A shallow copy with every floating-point tensor in the parameters' dtype (masks, ints untouched)."""
+        dtype = self.dtype
+        return {
+            k: v.to(dtype) if isinstance(v, Tensor) and v.is_floating_point() and v.dtype != dtype else v
+            for k, v in batch.items()
+        }
+
+    def encode(self, obs: dict[str, Tensor]) -> Tensor:
+        """Observation history (B, n_obs_steps, ...) per key -> c: (B, cond_dim), in the parameters' dtype."""
+        return self.encoder(self.cast_inputs(obs))
 
     # ------------------------------------------------------------------ conditioning
     def drop_condition(self, cond: Tensor, drop: Tensor) -> Tensor:
@@ -172,6 +201,7 @@ class DdpmHeadModel(nn.Module):
         t, ε and the condition-dropout coin are drawn from `generator` (a CPU generator), or from the
         global RNG when it is None.
         """
+        batch = self.cast_inputs(batch)
         x0 = batch[ACTION]  # (B, horizon, A)
         B = x0.shape[0]
         if x0.shape[1] != self.config.horizon:
@@ -195,7 +225,7 @@ class DdpmHeadModel(nn.Module):
         x_t = self.schedule.q_sample(x0, t, eps)
         out = self.denoiser(x_t, t, cond)
         target = self.schedule.training_target(x0, eps, t, self.prediction_type)
-        loss = F.mse_loss(out, target, reduction="none")  # (B K, horizon, A)
+        loss = F.mse_loss(out.float(), target.float(), reduction="none")  # (B K, horizon, A), float32 in any dtype
         if self.config.do_mask_loss_for_padding and "action_is_pad" in batch:
             pad = batch["action_is_pad"].repeat_interleave(K, dim=0)
             valid = (~pad).unsqueeze(-1).to(loss.dtype)  # (B K, horizon, 1)
@@ -209,7 +239,7 @@ class DdpmHeadModel(nn.Module):
                 pred_x0 = pred_x0.clamp(-self.config.clip_sample_range, self.config.clip_sample_range)
             info = {
                 f"{self.prediction_type.value}_mse": float(per_sample.mean()),
-                "pred_x0_mse": float(F.mse_loss(pred_x0, x0)),
+                "pred_x0_mse": float(F.mse_loss(pred_x0.float(), x0.float())),
                 "cond_dropped_frac": float(dropped.float().mean()),
             }
         return (per_sample.mean() if reduction == "mean" else per_sample), info
@@ -229,10 +259,11 @@ class DdpmHeadModel(nn.Module):
         """Draw action chunks x_0 ~ p_θ(x_0 | c) from x_T ~ N(0, I): (B, cond_dim) -> (B, horizon, A)."""
         cfg = self.config
         B = cond.shape[0]
-        if noise is None:
+        if noise is None:  # x_T, and every later z of the sampler, in the dtype of c (the parameters')
             noise = torch.randn(
                 (B, cfg.horizon, self.action_dim), generator=generator, device=cond.device, dtype=cond.dtype
             )
+        noise = noise.to(device=cond.device, dtype=cond.dtype)
         schedule = self.inference_schedule()
         denoise = self.guided_denoiser(cond, cfg.guidance_scale, schedule.timesteps)
         clip = cfg.clip_sample_range if cfg.clip_sample else None
@@ -334,7 +365,7 @@ class DdpmHeadPolicy(PreTrainedPolicy):
 
     def forward(self, batch: dict[str, Tensor], reduction: str = "mean") -> tuple[Tensor, dict]:
         """Training loss on a batch (see the module docstring for shapes); the batch is not modified."""
-        batch = self._with_history_axis(batch)
+        batch = {**batch, **self._observation_history(batch, caller="forward")}
         gen = self._training_generator()
         out = self.model.compute_loss(batch, reduction=reduction, generator=gen)
         self.train_rng_state.copy_(gen.get_state())  # saved with the weights: resume continues the stream
@@ -358,23 +389,13 @@ class DdpmHeadPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None, **kwargs) -> Tensor:
-        """Sample a chunk of `horizon` actions and return the `n_action_steps` from the current step on.
+        """Sample a chunk of `horizon` actions from the history the batch carries; return the `n_action_steps`
+        from the current step on: (B, n_action_steps, A).
 
-        With observations queued by `select_action` the history comes from the queues; otherwise the batch
-        must carry it, (B, n_obs_steps, ...) (e.g. a dataloader batch). Returns (B, n_action_steps, A).
+        Every observation key is (B, n_obs_steps, ...), oldest first, and is used as given; without the time
+        axis it is accepted only when n_obs_steps == 1. The queues of `select_action` are not involved.
         """
-        if any(len(self._queues[k]) for k in self._obs_keys):
-            obs = {k: torch.stack(list(self._queues[k]), dim=1) for k in self._obs_keys}
-        else:
-            obs = self._with_history_axis({k: batch[k] for k in self._obs_keys})
-        _check_finite(obs)
-        model = self.inference_model
-        actions = model.sample(model.encoder(obs), noise=noise, generator=kwargs.get("generator"))
-        start = self.config.n_obs_steps - 1
-        actions = actions[:, start : start + self.config.n_action_steps]
-        if not bool(torch.isfinite(actions).all()):
-            raise FloatingPointError("ddpm_head sampled non-finite actions; refusing to return them.")
-        return actions
+        return self._sample_chunk(self._observation_history(batch, caller="predict_action_chunk"), noise, **kwargs)
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None, **kwargs) -> Tensor:
@@ -388,25 +409,47 @@ class DdpmHeadPolicy(PreTrainedPolicy):
             while len(queue) < queue.maxlen:  # first call after reset: repeat the first observation
                 queue.append(batch[k])
         if not self._queues[ACTION]:
-            chunk = self.predict_action_chunk(batch, noise=noise, **kwargs)  # (B, n_action_steps, A)
+            obs = {k: torch.stack(list(self._queues[k]), dim=1) for k in self._obs_keys}  # (B, n_obs_steps, ...)
+            chunk = self._sample_chunk(obs, noise, **kwargs)  # (B, n_action_steps, A)
             self._queues[ACTION].extend(chunk.transpose(0, 1))
         return self._queues[ACTION].popleft()
 
     # ------------------------------------------------------------------ helpers
-    def _with_history_axis(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
-        """A shallow copy in which every observation has its (B, n_obs_steps, ...) axis."""
-        out = dict(batch)
+    def _sample_chunk(self, obs: dict[str, Tensor], noise: Tensor | None, **kwargs) -> Tensor:
+        """obs: (B, n_obs_steps, ...) per key -> (B, n_action_steps, A), refusing non-finite inputs and outputs."""
+        _check_finite(obs)
+        model = self.inference_model
+        actions = model.sample(model.encode(obs), noise=noise, generator=kwargs.get("generator"))
+        start = self.config.n_obs_steps - 1
+        actions = actions[:, start : start + self.config.n_action_steps]
+        if not bool(torch.isfinite(actions).all()):
+            raise FloatingPointError("ddpm_head sampled non-finite actions; refusing to return them.")
+        return actions
+
+    def _observation_history(self, batch: dict[str, Tensor], caller: str) -> dict[str, Tensor]:
+        """The observation keys of `batch`, each (B, n_obs_steps, ...): as given, or with the time axis added
+        when n_obs_steps == 1; anything else is refused with the shape expected."""
+        n = self.config.n_obs_steps
+        out = {}
         for k in self._obs_keys:
-            if k not in out:
+            if k not in batch:
                 raise KeyError(f"ddpm_head was configured with input '{k}', which the batch lacks ({sorted(batch)}).")
-            x = out[k]
-            base_ndim = 4 if k in self.config.image_features else 2
-            if x.ndim == base_ndim:
-                out[k] = x.unsqueeze(1).expand(-1, self.config.n_obs_steps, *x.shape[1:])
-            elif x.shape[1] != self.config.n_obs_steps:
-                raise ValueError(
-                    f"'{k}' carries {x.shape[1]} observation steps but n_obs_steps={self.config.n_obs_steps}."
+            x = batch[k]
+            feature_shape = tuple(self.config.input_features[k].shape)
+            if x.ndim == len(feature_shape) + 1 and n == 1:
+                x = x.unsqueeze(1)
+            if x.ndim != len(feature_shape) + 2 or x.shape[1] != n:
+                expected = ", ".join(map(str, (n, *feature_shape)))
+                fix = (
+                    "build the batch with LeRobot's dataset from this config (its observation_delta_indices)"
+                    if caller == "forward"
+                    else "stack them yourself, or call select_action, which keeps the history"
                 )
+                raise ValueError(
+                    f"{caller}: '{k}' has shape {tuple(x.shape)}, but n_obs_steps={n} needs (B, {expected}): the last "
+                    f"{n} observations, oldest first; {fix}."
+                )
+            out[k] = x
         return out
 
 

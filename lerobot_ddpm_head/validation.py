@@ -108,6 +108,64 @@ def check_stats(config, stats: Mapping[str, Mapping[str, Any]] | None) -> None:
             )
 
 
+# Fields that define what the trained network computes, so that another value at loading (e.g. a
+# `lerobot-eval --policy.path=ckpt --policy.<field>=...` override) would silently misuse the weights.
+# Network sizes are not listed: another size fails the tensor shape check below anyway.
+TRAINED_FIELDS = ("prediction_type", "beta_schedule", "num_train_timesteps", "beta_start", "beta_end", "n_obs_steps", "horizon")
+
+
+def check_trained_fields(config, saved: Mapping[str, Any], folder) -> None:
+    """Refuse, in one line, a loaded config that contradicts the training-time fields saved in `config.json`.
+
+    LeRobot applies `--policy.*` overrides while it parses the checkpoint's config.json
+    (`PreTrainedConfig.from_pretrained` → `draccus.parse(cls, config.json, args=cli_overrides)`): the config's
+    `__post_init__` sees only the merged result and cannot tell an override from the trained value. The
+    weights are loaded next to that config.json, so this check runs at loading, before any action is taken.
+    Fields missing from an older config.json are not checked.
+
+    * ``guidance_condition``: which part of c was replaced by ∅ in training; another value feeds the
+      unconditional branch an input it never saw. Checked only when the checkpoint was trained with condition
+      dropout (otherwise no unconditional branch exists and the field has had no effect).
+    * ``guidance_scale`` != 1 on a checkpoint trained with ``condition_dropout_prob`` = 0: ∅ was never
+      trained (the config alone accepts it when the dropout probability is overridden too).
+    * :data:`TRAINED_FIELDS`: the noise schedule, the prediction target and the chunk layout.
+    """
+    from lerobot_ddpm_head.schedule import BetaSchedule
+
+    def refuse(name: str, trained: Any, asked: Any, fix: str) -> None:
+        raise ValueError(
+            f"checkpoint {folder} was trained with `{name}`={trained!r} but the config asks for {asked!r}; "
+            f"{name} is fixed at training time: {fix}."
+        )
+
+    trained_dropout = saved.get("condition_dropout_prob")
+    trained_condition = saved.get("guidance_condition")
+    if trained_dropout and trained_condition is not None and config.guidance_condition != trained_condition:
+        refuse(
+            "guidance_condition", trained_condition, config.guidance_condition,
+            f"drop the override (or pass --policy.guidance_condition={trained_condition}); "
+            "for another condition train a new policy",
+        )  # fmt: skip
+    if trained_dropout == 0 and config.guidance_scale != 1.0:
+        raise ValueError(
+            f"checkpoint {folder} was trained with `condition_dropout_prob`=0, so it has no unconditional model and "
+            f"`guidance_scale`={config.guidance_scale} cannot work; use --policy.guidance_scale=1, or train (or "
+            "fine-tune, with guidance_scale=1) with --policy.condition_dropout_prob=0.1."
+        )
+    for name in TRAINED_FIELDS:
+        if name not in saved:
+            continue
+        trained, asked = saved[name], getattr(config, name)
+        if name == "beta_schedule":  # "cosine" is an alias of "squaredcos_cap_v2"
+            same = BetaSchedule.parse(trained) is BetaSchedule.parse(asked)
+        elif name in ("beta_start", "beta_end"):  # ignored by the cosine schedule
+            same = BetaSchedule.parse(config.beta_schedule) is BetaSchedule.SQUAREDCOS_CAP_V2 or float(trained) == asked
+        else:
+            same = trained == asked
+        if not same:
+            refuse(name, trained, asked, f"drop the override (or pass --policy.{name}={trained}), or train a new policy")
+
+
 def load_checked_state_dict(policy: torch.nn.Module, model_file: str, device: str) -> None:
     """Load `model_file` into `policy`, refusing shape mismatches and foreign checkpoints with one line.
 
@@ -121,9 +179,10 @@ def load_checked_state_dict(policy: torch.nn.Module, model_file: str, device: st
 
     folder = Path(model_file).parent
     saved = folder / "config.json"
-    if saved.is_file():  # name the feature whose shape differs, rather than a tensor deep in the network
-        saved_features = {**json.loads(saved.read_text()).get("input_features", {}),
-                          **json.loads(saved.read_text()).get("output_features", {})}  # fmt: skip
+    if saved.is_file():  # name the field or feature that differs, rather than a tensor deep in the network
+        saved_config = json.loads(saved.read_text())
+        check_trained_fields(policy.config, saved_config, folder)
+        saved_features = {**saved_config.get("input_features", {}), **saved_config.get("output_features", {})}
         for key, ft in {**policy.config.input_features, **policy.config.output_features}.items():
             if key in saved_features and tuple(saved_features[key]["shape"]) != tuple(ft.shape):
                 raise ValueError(

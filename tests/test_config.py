@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 from helpers import make_config
 from lerobot.configs.types import FeatureType, PolicyFeature
@@ -10,10 +12,10 @@ from lerobot_ddpm_head import DdpmHeadConfig
 from lerobot_ddpm_head.modeling_ddpm_head import DdpmHeadPolicy
 
 BAD_FIELDS = [
-    ({"beta_schedule": "cosin"}, r"beta_schedule='cosin' is not a known noise schedule; use one of .*'squaredcos_cap_v2'"),
-    ({"prediction_type": "noise"}, r"prediction_type='noise' is not a known prediction target; use one of 'epsilon'"),
+    ({"beta_schedule": "cosin"}, r"`?beta_schedule`?='cosin' is not a known noise schedule; use one of .*'squaredcos_cap_v2'"),
+    ({"prediction_type": "noise"}, r"`?prediction_type`?='noise' is not a known prediction target; use one of 'epsilon'"),
     ({"noise_scheduler_type": "ddim"}, r"`noise_scheduler_type`='ddim' is not supported; use one of \['DDPM', 'DDIM'\]"),
-    ({"timestep_spacing": "even"}, r"timestep_spacing='even' is not a known spacing"),
+    ({"timestep_spacing": "even"}, r"`?timestep_spacing`?='even' is not a known spacing"),
     ({"num_inference_steps": 200}, r"`num_inference_steps`=200 must be between 1 and `num_train_timesteps`=100"),
     ({"denoiser_type": "unet", "horizon": 10, "down_dims": (64, 128, 256), "n_action_steps": 4},
      r"`horizon`=10 cannot be downsampled by the U-Net.*multiple of 4 \(e.g. 8 or 12\)"),
@@ -22,9 +24,13 @@ BAD_FIELDS = [
     ({"eta": 1.5}, r"`eta`=1.5 must lie in \[0, 1\]"),
     ({"guidance_condition": "state"}, r"`guidance_condition`='state' is not supported"),
     ({"denoiser_type": "transformer"}, r"`denoiser_type`='transformer' is not supported; use one of \['mlp', 'unet'\]"),
-    ({"ddpm_variance": "large"}, r"ddpm_variance='large' is not a known DDPM variance"),
+    ({"ddpm_variance": "large"}, r"`?ddpm_variance`?='large' is not a known DDPM variance"),
     ({"ema_decay": 1.0}, r"`ema_decay`=1.0 must lie in \[0, 1\)"),
     ({"horizon": 0}, r"`horizon`=0 must be a positive integer"),
+    ({"pretrained_backbone_weights": "resnet18.pth"},
+     (r"`pretrained_backbone_weights`='resnet18.pth' with `use_group_norm`=True would replace the loaded BatchNorm.*"
+      r"--policy.use_group_norm=false")),
+    ({"drop_n_last_frames": -1}, r"`drop_n_last_frames`=-1 must be an integer >= 0, or null"),
 ]
 
 
@@ -65,4 +71,36 @@ def test_feature_checks():
     with pytest.raises(ValueError, match=r"`crop_shape`=\[64, 64\] does not fit in images of size \(32, 32\)"):
         DdpmHeadPolicy(make_config(input_features={"observation.image": img(32, 32)}, crop_shape=(64, 64)))
     with pytest.raises(FileNotFoundError, match="never downloads weights"):
-        DdpmHeadPolicy(make_config(input_features={"observation.image": img(32, 32)}, pretrained_backbone_weights="/nope.pth"))
+        DdpmHeadPolicy(make_config(input_features={"observation.image": img(32, 32)}, pretrained_backbone_weights="/nope.pth",
+                                   use_group_norm=False))
+
+
+@pytest.mark.parametrize(
+    "overrides,expected",
+    [
+        ({}, 7),  # 16 - 8 - 2 + 1, LeRobot diffusion's hard-coded default
+        ({"horizon": 32, "n_action_steps": 8, "n_obs_steps": 2}, 23),
+        ({"horizon": 8, "n_action_steps": 7, "n_obs_steps": 2}, 0),
+        ({"drop_n_last_frames": 3}, 3),  # an explicit value is kept
+        ({"drop_n_last_frames": 0}, 0),
+    ],
+)
+def test_drop_n_last_frames_is_derived_from_the_chunk_layout_unless_given(overrides, expected):
+    assert DdpmHeadConfig(device="cpu", **overrides).drop_n_last_frames == expected
+
+
+def test_drop_n_last_frames_round_trips_and_is_what_lerobots_sampler_drops(tmp_path):
+    from lerobot.configs import PreTrainedConfig
+    from lerobot.datasets.sampler import EpisodeAwareSampler
+
+    cfg = DdpmHeadConfig(device="cpu", horizon=24, n_action_steps=6)  # 24 - 6 - 2 + 1 = 17
+    cfg._save_pretrained(tmp_path)
+    loaded = PreTrainedConfig.from_pretrained(tmp_path)
+    assert loaded.drop_n_last_frames == cfg.drop_n_last_frames == 17
+    # a config.json of an older version (drop_n_last_frames: 7 written out, whatever the layout) loads as 7
+    saved = json.loads((tmp_path / "config.json").read_text())
+    (tmp_path / "config.json").write_text(json.dumps({**saved, "drop_n_last_frames": 7}))
+    assert PreTrainedConfig.from_pretrained(tmp_path).drop_n_last_frames == 7
+    # lerobot_train.py builds its sampler with getattr(cfg, "drop_n_last_frames", 0)
+    sampler = EpisodeAwareSampler([0, 40], [40, 70], drop_n_last_frames=getattr(loaded, "drop_n_last_frames", 0))
+    assert sorted(sampler.indices) == [*range(40 - 17), *range(40, 70 - 17)]

@@ -165,3 +165,44 @@ def test_inf_observation_never_reaches_the_robot():
     with pytest.raises(ValueError, match="'observation.environment_state' contains NaN or inf"):
         policy.select_action(obs)
     assert len(policy._queues["action"]) == 0
+
+
+@pytest.fixture(scope="module")
+def guided_checkpoint(tmp_path_factory):
+    """A checkpoint trained with condition dropout on the whole observation (guidance_condition='observation')."""
+    path = tmp_path_factory.mktemp("guided")
+    DdpmHeadPolicy(make_config(condition_dropout_prob=0.1)).save_pretrained(path)
+    return path
+
+
+def evaluate(checkpoint, meta, *overrides):
+    """What `lerobot-eval --policy.path=<checkpoint> --policy.<field>=...` does: overrides applied while parsing
+    the checkpoint's config.json, then make_policy loads the weights."""
+    cfg = PreTrainedConfig.from_pretrained(checkpoint, cli_overrides=list(overrides))
+    cfg.pretrained_path = checkpoint
+    return make_policy(cfg, ds_meta=meta)
+
+
+def test_guidance_condition_other_than_trained_is_refused_at_loading(guided_checkpoint, tmp_path):
+    meta = toy_meta(tmp_path)
+    with pytest.raises(ValueError, match=r"^checkpoint .* was trained with `guidance_condition`='observation' but the "
+                                         r"config asks for 'goal'; guidance_condition is fixed at training time: drop "
+                                         r"the override \(or pass --policy.guidance_condition=observation\)") as e:
+        evaluate(guided_checkpoint, meta, "--guidance_condition=goal", "--guidance_scale=2")
+    assert "\n" not in str(e.value)
+    policy = evaluate(guided_checkpoint, meta, "--guidance_scale=2", "--num_inference_steps=4")  # sampler fields: fine
+    assert policy.config.guidance_scale == 2 and policy.model.drop_mask.all()
+
+
+def test_guidance_on_a_checkpoint_trained_without_dropout_is_refused_at_loading(checkpoint, tmp_path):
+    # the config alone accepts it when the dropout probability is overridden too; ∅ was never trained
+    with pytest.raises(ValueError, match=r"trained with `condition_dropout_prob`=0, so it has no unconditional model "
+                                         r"and `guidance_scale`=3.0 cannot work; use --policy.guidance_scale=1"):
+        evaluate(checkpoint, toy_meta(tmp_path), "--guidance_scale=3", "--condition_dropout_prob=0.1")
+
+
+@pytest.mark.parametrize("override", ["--prediction_type=epsilon", "--beta_schedule=linear", "--num_train_timesteps=50"])
+def test_schedule_and_target_other_than_trained_are_refused_at_loading(checkpoint, tmp_path, override):
+    field, value = override[2:].split("=")
+    with pytest.raises(ValueError, match=rf"trained with `{field}`=.* but the config asks for '?{value}'?; {field} is fixed"):
+        evaluate(checkpoint, toy_meta(tmp_path), override)
