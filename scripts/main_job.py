@@ -49,9 +49,16 @@ def banner(text: str) -> None:
 
 
 class _QuietTorchcodec:
-    """Hides LeRobot's multi-line "Could not load libtorchcodec ... Falling back to 'pyav'" warning from the
-    console (the log file keeps it). It appears only where FFmpeg's libraries are missing and the bootstrap could
-    not install them: video decoding then uses PyAV, which works."""
+    """Keeps harmless upstream notices off the console (the log file keeps them):
+
+    * LeRobot's multi-line "Could not load libtorchcodec ... Falling back to 'pyav'" warning, which appears only
+      where FFmpeg's libraries are missing and the bootstrap could not install them (video decoding then uses
+      PyAV, which works);
+    * gymnasium-robotics' import-time note that the Adroit *Dense* rewards changed in 1.2.1 (no task here uses them);
+    * and the `datasets` library's "Map:" progress lines.
+    """
+
+    ADROIT_NOTE = "AdroitHandRelocateDense-v1, AdroitHandHammerDense-v1, AdroitHandDoorDense-v1 environment's reward"
 
     def __init__(self):
         self.inside = False
@@ -62,7 +69,7 @@ class _QuietTorchcodec:
         if self.inside:
             self.inside = "Falling back to 'pyav'" not in line
             return False
-        return not line.startswith("Map:")
+        return not (line.startswith("Map:") or line.startswith(self.ADROIT_NOTE))
 
 
 class _Stream:

@@ -71,3 +71,16 @@ def test_training_curve_falls_back_to_the_labels_when_the_count_disagrees():
     log = "".join(f"step:{format_big_number(s)} smpl:1K loss:0.5 grdn:1\n" for s in (3000, 3100, 3200))
     steps, _ = job.training_curve(log, 100)
     assert steps == [3000, 3000, 3000]
+
+
+def test_upstream_notices_stay_off_the_console():
+    job = _main_job()
+    quiet = job._QuietTorchcodec()
+    lines = [
+        "AdroitHandRelocateDense-v1, AdroitHandHammerDense-v1, AdroitHandDoorDense-v1 environment's reward functions were updated",
+        "WARNING Could not load libtorchcodec. Likely causes:",
+        "   1. FFmpeg is not properly installed",
+        "'torchcodec' is installed but cannot be loaded (see the error above). Falling back to 'pyav' as a default decoder.",
+        "INFO step:100 loss:0.5",
+    ]
+    assert [line for line in lines if quiet.show(line)] == ["INFO step:100 loss:0.5"]
