@@ -30,24 +30,21 @@ TASKS = ["FetchReach-v4", "FetchPush-v4", "FetchPickAndPlace-v4", "PointMaze_UMa
 def measure_success(task: str, n_seeds: int) -> dict:
     from lerobot_ddpm_head.envs.configs import config_for_task
     from lerobot_ddpm_head.experts import make_expert
+    from lerobot_ddpm_head.recording.rollout import rollout
 
     cfg = config_for_task(task)
     env, exp = cfg.make(), make_expert(task)
     final, anyk, lengths, routes = [], [], [], Counter()
     t0, steps = time.perf_counter(), 0
     for s in range(n_seeds):
-        obs, _ = env.reset(seed=s)
-        exp.reset(env, obs, np.random.default_rng(s))
-        ever = False
-        for k in range(cfg.episode_length):
-            obs, _, term, trunc, info = env.step(exp.act(obs))
-            steps += 1
-            ever |= info["is_success"]
-            if term or trunc:
-                break
-        final.append(bool(info["is_success"]))
+        ever, n = False, 0
+        for step in rollout(env, exp, s):  # the recorder's rollout (no action noise); ends at the TimeLimit
+            n += 1
+            ever |= step.info["is_success"]
+        steps += n
+        final.append(bool(step.info["is_success"]))
         anyk.append(bool(ever))
-        lengths.append(k + 1)
+        lengths.append(n)
         r = exp.info().get("route")
         if r is not None:
             routes[r if isinstance(r, str) else _ring_side(r)] += 1

@@ -9,10 +9,14 @@ wrapped env, in this process and in AsyncVectorEnv workers (which unpickle the c
 Observation mapping (the LeRobot way): proprioception -> ``agent_pos`` (``observation.state``); object
 poses and the goal -> ``environment_state`` (``observation.environment_state``); the optional camera ->
 ``pixels`` (``observation.image``). Success is ``info["is_success"]`` for every family.
+
+What a family *is* (tasks, spec, success rule, camera, reset options) lives in one record per family in
+:mod:`lerobot_ddpm_head.envs.families`; a config class here adds only the family's own CLI fields.
 """
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 
 import gymnasium as gym
@@ -21,7 +25,16 @@ from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGE, OBS_STATE
 
 from lerobot_ddpm_head.envs import specs
-from lerobot_ddpm_head.envs.mazes import POINTMAZE_TASKS, resolve_layout
+from lerobot_ddpm_head.envs.families import (
+    ADROIT,
+    FAMILIES,
+    FETCH,
+    KITCHEN,
+    POINTMAZE,
+    EnvFamily,
+    all_tasks,
+)
+from lerobot_ddpm_head.envs.mazes import resolve_layout
 
 GYM_NAMESPACE = "ddpm_head"
 OBS_TYPES = ("state", "pixels_state")
@@ -42,10 +55,10 @@ class _RoboticsEnvConfig(EnvConfig):
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(default_factory=dict)
 
-    family = ""  # class attribute, set by subclasses
+    family = ""  # class attribute, set by subclasses: a key of families.FAMILIES
 
     def _spec(self) -> specs.TaskSpec:
-        raise NotImplementedError
+        return self.env_family.spec(self.task, self.episode_length)
 
     def __post_init__(self):
         if self.obs_type not in OBS_TYPES:
@@ -74,6 +87,10 @@ class _RoboticsEnvConfig(EnvConfig):
 
     # ------------------------------------------------------------------ what LeRobot reads
     @property
+    def env_family(self) -> EnvFamily:
+        return FAMILIES[self.family]
+
+    @property
     def camera(self) -> bool:
         return self.obs_type == "pixels_state"
 
@@ -91,7 +108,8 @@ class _RoboticsEnvConfig(EnvConfig):
         return f"{GYM_NAMESPACE}/{self.task}"
 
     def _family_kwargs(self) -> dict:
-        return {}
+        """The family's own gym kwargs (the keys of ``env_family.env_kwargs``), from this config's fields."""
+        return {k: copy.copy(getattr(self, k)) for k in self.env_family.env_kwargs}
 
     @property
     def gym_kwargs(self) -> dict:
@@ -128,19 +146,16 @@ class _RoboticsEnvConfig(EnvConfig):
         return gym.make(self.gym_id, disable_env_checker=True, **{**self.gym_kwargs, **overrides})
 
 
-@EnvConfig.register_subclass("fetch")
+@EnvConfig.register_subclass(FETCH.name)
 @dataclass
 class FetchEnvConfig(_RoboticsEnvConfig):
     """FetchReach/Push/PickAndPlace/Slide-v4 (50 steps at 25 Hz, action = (dx, dy, dz, gripper))."""
 
-    task: str | None = "FetchPush-v4"
-    family = "fetch"
-
-    def _spec(self):
-        return specs.fetch_spec(self.task, self.episode_length)
+    task: str | None = FETCH.default_task
+    family = FETCH.name
 
 
-@EnvConfig.register_subclass("pointmaze")
+@EnvConfig.register_subclass(POINTMAZE.name)
 @dataclass
 class PointMazeEnvConfig(_RoboticsEnvConfig):
     """PointMaze -v3 with ``continuing_task=False`` (the episode ends on success).
@@ -149,50 +164,40 @@ class PointMazeEnvConfig(_RoboticsEnvConfig):
     ``PointMaze_Custom-v3`` with ``maze_map`` (1 wall / 0 free), ``start_cell`` and ``goal_cell`` (row, col).
     """
 
-    task: str | None = "PointMaze_UMaze-v3"
+    task: str | None = POINTMAZE.default_task
     maze_map: list[list[int]] | None = None
     start_cell: list[int] | None = None
     goal_cell: list[int] | None = None
-    family = "pointmaze"
+    family = POINTMAZE.name
 
     def __post_init__(self):
         self.layout = resolve_layout(self.task, self.maze_map, self.start_cell, self.goal_cell)
         super().__post_init__()
 
-    def _spec(self):
-        if self.task not in POINTMAZE_TASKS:  # resolve_layout raised already; keep a clear error anyway
-            resolve_layout(self.task)
-        return specs.pointmaze_spec(self.task, self.episode_length)
-
-    def _family_kwargs(self):
+    def _family_kwargs(self):  # the resolved layout (a named maze's fixed cells), not the raw fields
         lay = self.layout
         return {"maze_map": [list(r) for r in lay.maze_map],
                 "start_cell": list(lay.start_cell) if lay.start_cell else None,
                 "goal_cell": list(lay.goal_cell) if lay.goal_cell else None}
 
 
-@EnvConfig.register_subclass("adroit")
+@EnvConfig.register_subclass(ADROIT.name)
 @dataclass
 class AdroitEnvConfig(_RoboticsEnvConfig):
     """AdroitHand{Door,Hammer,Pen,Relocate}-v1 (no expert: bring Minari/D4RL data)."""
 
-    task: str | None = "AdroitHandDoor-v1"
-    family = "adroit"
-
-    def _spec(self):
-        return specs.adroit_spec(self.task, self.episode_length)
+    task: str | None = ADROIT.default_task
+    family = ADROIT.name
 
 
-@EnvConfig.register_subclass("kitchen")
+@EnvConfig.register_subclass(KITCHEN.name)
 @dataclass
 class KitchenEnvConfig(_RoboticsEnvConfig):
     """FrankaKitchen-v1; success = every task in ``tasks_to_complete`` completed (no expert)."""
 
-    task: str | None = "FrankaKitchen-v1"
-    tasks_to_complete: list[str] = field(
-        default_factory=lambda: ["microwave", "kettle", "light switch", "slide cabinet"]
-    )
-    family = "kitchen"
+    task: str | None = KITCHEN.default_task
+    tasks_to_complete: list[str] = field(default_factory=lambda: list(KITCHEN.env_kwargs["tasks_to_complete"]))
+    family = KITCHEN.name
 
     def __post_init__(self):
         unknown = [t for t in self.tasks_to_complete if t not in specs.KITCHEN_SUBTASKS]
@@ -201,38 +206,20 @@ class KitchenEnvConfig(_RoboticsEnvConfig):
                              f"{', '.join(specs.KITCHEN_SUBTASKS)} (at least one).")
         super().__post_init__()
 
-    def _spec(self):
-        return specs.kitchen_spec(self.task, self.episode_length)
-
-    def _family_kwargs(self):
-        return {"tasks_to_complete": list(self.tasks_to_complete)}
-
-
-CONFIG_CLASSES: dict[str, type[_RoboticsEnvConfig]] = {
-    "fetch": FetchEnvConfig, "pointmaze": PointMazeEnvConfig, "adroit": AdroitEnvConfig,
-    "kitchen": KitchenEnvConfig,
-}
-ALL_TASKS: dict[str, tuple[str, ...]] = {
-    "fetch": specs.FETCH_TASKS, "pointmaze": POINTMAZE_TASKS, "adroit": specs.ADROIT_TASKS,
-    "kitchen": specs.KITCHEN_TASKS,
-}
-
 
 def config_for_task(task: str, **kwargs) -> _RoboticsEnvConfig:
     """The env config owning ``task`` (e.g. ``"FetchReach-v4"`` -> FetchEnvConfig)."""
-    for family, tasks in ALL_TASKS.items():
-        if task in tasks:
-            return CONFIG_CLASSES[family](task=task, **kwargs)
-    known = ", ".join(t for ts in ALL_TASKS.values() for t in ts)
-    raise ValueError(f"Unknown task {task!r}: use one of {known}.")
+    for fam in FAMILIES.values():
+        if task in fam.tasks:
+            return fam.config_cls(task=task, **kwargs)
+    raise ValueError(f"Unknown task {task!r}: use one of {', '.join(all_tasks())}.")
 
 
 def _register_gym_ids() -> None:
-    for tasks in ALL_TASKS.values():
-        for task in tasks:
-            gym_id = f"{GYM_NAMESPACE}/{task}"
-            if gym_id not in gym.registry:
-                gym.register(id=gym_id, entry_point=_ENTRY_POINT, disable_env_checker=True)
+    for task in all_tasks():
+        gym_id = f"{GYM_NAMESPACE}/{task}"
+        if gym_id not in gym.registry:
+            gym.register(id=gym_id, entry_point=_ENTRY_POINT, disable_env_checker=True)
 
 
 _register_gym_ids()

@@ -1,25 +1,17 @@
 """Build our wrapped gymnasium-robotics envs. This is the gym entry point of every ``ddpm_head/<task>`` id.
 
-Heavy imports (mujoco, gymnasium_robotics) happen here, inside the function, never at package import.
+What differs between families comes from their record in :mod:`lerobot_ddpm_head.envs.families`: the
+spec, the upstream builder below (``EnvFamily.build``), the success rule, the camera and the reset options.
+Heavy imports (mujoco, gymnasium_robotics) happen here, inside the functions, never at package import.
 """
 
 from __future__ import annotations
 
 import os
 
-from lerobot_ddpm_head.envs import specs
+from lerobot_ddpm_head.envs.families import CameraView, get_family
+from lerobot_ddpm_head.envs.specs import TaskSpec
 from lerobot_ddpm_head.envs.wrappers import LeRobotObservationWrapper, find_renderer
-
-# A free camera that frames the Fetch table (the upstream default makes the block a few pixels at 96 px).
-FETCH_CAMERA = {"lookat": [1.3, 0.75, 0.45], "distance": 1.1, "azimuth": 180.0, "elevation": -40.0}
-
-DESCRIPTIONS = {
-    "FetchReach-v4": "Move the gripper to the red target.",
-    "FetchPush-v4": "Push the block to the red target.",
-    "FetchPickAndPlace-v4": "Pick up the block and place it at the red target.",
-    "FetchSlide-v4": "Slide the puck to the red target.",
-    "PointMaze_Ring-v3": "Drive the ball around the pillar to the goal.",
-}
 
 
 def _ensure_gl_backend() -> None:
@@ -39,80 +31,84 @@ def _fast_render_settings(env) -> None:
             model.vis.quality.offsamples = 0
 
 
-def _set_camera(env, camera_name: str | None, default_cam: dict | None) -> None:
+def _set_camera(env, view: CameraView) -> None:
     import mujoco
 
     renderer = find_renderer(env)
-    if camera_name is not None:
-        cam_id = mujoco.mj_name2id(renderer.model, mujoco.mjtObj.mjOBJ_CAMERA, camera_name)
+    if view.mujoco_camera is not None:
+        cam_id = mujoco.mj_name2id(renderer.model, mujoco.mjtObj.mjOBJ_CAMERA, view.mujoco_camera)
         if cam_id < 0:
             names = [mujoco.mj_id2name(renderer.model, mujoco.mjtObj.mjOBJ_CAMERA, i)
                      for i in range(renderer.model.ncam)]
-            raise ValueError(f"camera_name={camera_name!r} is not a camera of this model: use one of {names} "
-                             f"or leave it unset for the default view.")
+            raise ValueError(f"camera_name={view.mujoco_camera!r} is not a camera of this model: use one of "
+                             f"{names} or leave it unset for the default view.")
         renderer.camera_id = cam_id
-    elif default_cam is not None:
-        renderer.default_cam_config = dict(default_cam)
+    elif view.free is not None:
+        renderer.default_cam_config = dict(view.free)
+
+
+# ---------------------------------------------------------------- upstream builders (EnvFamily.build)
+# (spec, make_kwargs, **env_kwargs) -> (upstream env, reset options merged into every reset)
+def make_upstream(spec: TaskSpec, make_kwargs: dict):
+    """Fetch, Adroit: the upstream id as it is."""
+    import gymnasium as gym
+
+    return gym.make(spec.gym_id, **make_kwargs), {}
+
+
+def make_pointmaze(spec: TaskSpec, make_kwargs: dict, maze_map=None, start_cell=None, goal_cell=None):
+    """The layout's maze map, ``continuing_task=False``; fixed start/goal cells become reset options."""
+    import gymnasium as gym
+    import numpy as np
+
+    from lerobot_ddpm_head.envs.mazes import resolve_layout
+
+    layout = resolve_layout(spec.task, maze_map, start_cell, goal_cell)
+    env = gym.make(spec.gym_id, maze_map=[list(r) for r in layout.maze_map], continuing_task=False,
+                   reset_target=False, **make_kwargs)
+    # Every maze gym.make leaves ant_maze<time>.xml in the temp folder; the model is loaded already.
+    tmp_xml = getattr(env.unwrapped, "tmp_xml_file_path", None)
+    if tmp_xml and os.path.exists(tmp_xml):
+        os.remove(tmp_xml)
+    reset_options = {}
+    if layout.start_cell is not None:
+        reset_options["reset_cell"] = np.array(layout.start_cell)
+    if layout.goal_cell is not None:
+        reset_options["goal_cell"] = np.array(layout.goal_cell)
+    return env, reset_options
+
+
+def make_kitchen(spec: TaskSpec, make_kwargs: dict, tasks_to_complete=()):
+    import gymnasium as gym
+
+    return gym.make(spec.gym_id, tasks_to_complete=list(tasks_to_complete), **make_kwargs), {}
 
 
 def make_robotics_env(family: str, task: str, obs_type: str = "state", width: int = 96, height: int = 96,
-                      camera_name: str | None = None, episode_length: int | None = None,
-                      maze_map=None, start_cell=None, goal_cell=None, tasks_to_complete=None,
-                      **unused):
-    """Upstream env -> fast render settings -> :class:`LeRobotObservationWrapper`.
+                      camera_name: str | None = None, episode_length: int | None = None, **env_kwargs):
+    """Upstream env (the family's builder) -> fast render settings -> :class:`LeRobotObservationWrapper`.
 
+    ``env_kwargs`` are the family's own (``EnvFamily.env_kwargs``: PointMaze's layout, Kitchen's tasks);
     gym.make adds the TimeLimit (``max_episode_steps``) outside this wrapper.
     """
+    fam = get_family(family)
+    unused = {k: v for k, v in env_kwargs.items() if k not in fam.env_kwargs and v is not None}
     if unused:
         raise TypeError(f"unexpected env kwargs {sorted(unused)} for {family}/{task}.")
+    spec = fam.spec(task, episode_length)
+    kwargs = fam.resolve_env_kwargs(env_kwargs)
     _ensure_gl_backend()
     import gymnasium as gym
     import gymnasium_robotics
 
     gym.register_envs(gymnasium_robotics)
-    camera = obs_type == "pixels_state"
-    common = {"render_mode": "rgb_array", "width": width, "height": height,
-              "max_episode_steps": episode_length, "disable_env_checker": True}
-    reset_options, option_keys, default_cam = {}, (), None
-    terminate = False
-    if family == "fetch":
-        spec = specs.fetch_spec(task, episode_length)
-        env = gym.make(spec.gym_id, **common)
-        success_fn = lambda raw, info: float(info.get("is_success", 0.0)) > 0.5  # noqa: E731
-        default_cam = FETCH_CAMERA
-    elif family == "pointmaze":
-        import numpy as np
-
-        from lerobot_ddpm_head.envs.mazes import resolve_layout
-
-        spec = specs.pointmaze_spec(task, episode_length)
-        layout = resolve_layout(task, maze_map, start_cell, goal_cell)
-        env = gym.make(spec.gym_id, maze_map=[list(r) for r in layout.maze_map], continuing_task=False,
-                       reset_target=False, **common)
-        # Every maze gym.make leaves ant_maze<time>.xml in the temp folder; the model is loaded already.
-        tmp_xml = getattr(env.unwrapped, "tmp_xml_file_path", None)
-        if tmp_xml and os.path.exists(tmp_xml):
-            os.remove(tmp_xml)
-        if layout.start_cell is not None:
-            reset_options["reset_cell"] = np.array(layout.start_cell)
-        if layout.goal_cell is not None:
-            reset_options["goal_cell"] = np.array(layout.goal_cell)
-        option_keys = ("reset_cell", "goal_cell")
-        success_fn = lambda raw, info: bool(info.get("success", False))  # noqa: E731
-        terminate = True  # continuing_task=False already terminates; keep is_success and termination together
-    elif family == "adroit":
-        spec = specs.adroit_spec(task, episode_length)
-        env = gym.make(spec.gym_id, **common)
-        success_fn = lambda raw, info: bool(info.get("success", False))  # noqa: E731
-    elif family == "kitchen":
-        spec = specs.kitchen_spec(task, episode_length)
-        wanted = list(tasks_to_complete or ["microwave", "kettle", "light switch", "slide cabinet"])
-        env = gym.make(spec.gym_id, tasks_to_complete=wanted, **common)
-        success_fn = lambda raw, info: set(wanted) <= set(info.get("episode_task_completions", ()))  # noqa: E731
-    else:
-        raise ValueError(f"Unknown env family {family!r}: use fetch, pointmaze, adroit or kitchen.")
+    make_kwargs = {"render_mode": "rgb_array", "width": width, "height": height,
+                   "max_episode_steps": episode_length, "disable_env_checker": True}
+    env, reset_options = fam.builder(spec, make_kwargs, **kwargs)
     _fast_render_settings(env)
-    _set_camera(env, camera_name, default_cam)
-    return LeRobotObservationWrapper(env, spec, success_fn, camera=camera, reset_options=reset_options,
-                                     terminate_on_success=terminate, upstream_option_keys=option_keys,
-                                     task_description=DESCRIPTIONS.get(task, task))
+    _set_camera(env, CameraView(mujoco_camera=camera_name) if camera_name is not None else fam.default_view)
+    return LeRobotObservationWrapper(env, spec, lambda raw, info: fam.success(raw, info, kwargs),
+                                     camera=obs_type == "pixels_state", reset_options=reset_options,
+                                     terminate_on_success=fam.terminates_on_success,
+                                     upstream_option_keys=fam.reset_option_keys,
+                                     task_description=fam.description(task))

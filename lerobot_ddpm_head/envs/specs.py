@@ -27,8 +27,9 @@ class TaskSpec:
     fps: int
     episode_length: int
     action_dim: int
-    agent_pos: tuple[Slice, ...]
-    environment_state: tuple[Slice, ...]
+    agent_pos: tuple[Slice, ...]  # proprioception -> observation.state
+    environment_state: tuple[Slice, ...]  # task state (objects, goal) -> observation.environment_state
+    action_labels: tuple[str, ...] = ()  # empty: a0, a1, ...
 
     @property
     def state_names(self) -> list[str]:
@@ -40,11 +41,7 @@ class TaskSpec:
 
     @property
     def action_names(self) -> list[str]:
-        if self.family == "fetch":
-            return ["dx", "dy", "dz", "gripper"]
-        if self.family == "pointmaze":
-            return ["fx", "fy"]
-        return [f"a{i}" for i in range(self.action_dim)]
+        return list(self.action_labels) or [f"a{i}" for i in range(self.action_dim)]
 
 
 def _xyz(prefix: str) -> tuple[str, ...]:
@@ -97,6 +94,7 @@ _ADROIT = {
 KITCHEN_TASKS = ("FrankaKitchen-v1",)
 KITCHEN_SUBTASKS = ("bottom burner", "top burner", "light switch", "slide cabinet", "hinge cabinet",
                     "microwave", "kettle")
+KITCHEN_DEFAULT_TASKS = ("microwave", "kettle", "light switch", "slide cabinet")  # --env.tasks_to_complete
 _KITCHEN_AGENT = (Slice("observation", 0, tuple(f"robot_qpos_{i}" for i in range(9))
                         + tuple(f"robot_qvel_{i}" for i in range(9))),)
 _KITCHEN_ENV = (Slice("observation", 18, tuple(f"obj_qpos_{i}" for i in range(21))
@@ -111,17 +109,25 @@ def fetch_spec(task: str, episode_length: int | None = None) -> TaskSpec:
         family="fetch", task=task, gym_id=task, fps=25, episode_length=episode_length or 50, action_dim=4,
         agent_pos=_FETCH_REACH_AGENT if reach else _FETCH_OBJ_AGENT,
         environment_state=(Slice("desired_goal", 0, _xyz("goal")),) if reach else _FETCH_OBJ_ENV,
+        action_labels=("dx", "dy", "dz", "gripper"),
     )
 
 
 def pointmaze_spec(task: str, episode_length: int | None = None) -> TaskSpec:
+    from lerobot_ddpm_head.envs.mazes import (  # mazes imports this module
+        POINTMAZE_TASKS,
+        resolve_layout,
+    )
+
+    if task not in POINTMAZE_TASKS:
+        resolve_layout(task)  # raises the one-line "Unknown pointmaze task" error
     # Custom layouts are all run through PointMaze_UMaze-v3's entry point with `maze_map=` overridden.
     gym_id = task if task in POINTMAZE_BUILTIN else "PointMaze_UMaze-v3"
     default_len = {"PointMaze_UMaze-v3": 300, "PointMaze_Open-v3": 300, "PointMaze_Medium-v3": 600,
                    "PointMaze_Large-v3": 800}.get(task, 300)
     return TaskSpec(
         family="pointmaze", task=task, gym_id=gym_id, fps=50, episode_length=episode_length or default_len,
-        action_dim=2, agent_pos=_PM_AGENT, environment_state=_PM_ENV,
+        action_dim=2, agent_pos=_PM_AGENT, environment_state=_PM_ENV, action_labels=("fx", "fy"),
     )
 
 

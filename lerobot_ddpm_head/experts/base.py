@@ -1,4 +1,4 @@
-"""The scripted-expert interface and registry.
+"""The scripted-expert interface (the registry of experts by task is the package, :mod:`lerobot_ddpm_head.experts`).
 
 An expert is a small state machine over the *mapped* observation (``agent_pos``, ``environment_state``),
 read through the task's named dims, so it sees exactly what a policy trained on the recording sees.
@@ -39,27 +39,3 @@ class Expert:
     def info(self) -> dict:
         """Per-episode facts worth logging (e.g. which route was taken)."""
         return {}
-
-
-def _registry() -> dict:
-    from lerobot_ddpm_head.experts.fetch import FetchPickAndPlaceExpert, FetchPushExpert, FetchReachExpert
-    from lerobot_ddpm_head.experts.pointmaze import PointMazeExpert
-    from lerobot_ddpm_head.envs.mazes import POINTMAZE_TASKS
-
-    reg = {"FetchReach-v4": FetchReachExpert, "FetchPush-v4": FetchPushExpert,
-           "FetchPickAndPlace-v4": FetchPickAndPlaceExpert}
-    reg.update({t: PointMazeExpert for t in POINTMAZE_TASKS})
-    return reg
-
-
-def expert_tasks() -> list[str]:
-    return list(_registry())
-
-
-def make_expert(task: str, **kwargs) -> Expert:
-    """The scripted expert for ``task``; a one-line error names the tasks that have one."""
-    reg = _registry()
-    if task not in reg:
-        raise ValueError(f"No scripted expert for task {task!r}: experts exist for {', '.join(reg)}; "
-                         f"for other tasks bring data (ddpm-head-import-minari).")
-    return reg[task](**kwargs)

@@ -13,11 +13,16 @@ import sys
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from lerobot_ddpm_head.experts import (
+        expert_tasks,  # the registry: numpy-only, no mujoco
+    )
+
+    tasks = ", ".join(expert_tasks())
     p = argparse.ArgumentParser(prog="ddpm-head-record", description=__doc__.split("\n\n")[0].split(": ", 1)[1],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog="Tasks with an expert: FetchReach-v4, FetchPush-v4, FetchPickAndPlace-v4, "
-                                       "PointMaze_{UMaze,Open,Medium,Large,Ring,Custom}-v3.")
-    p.add_argument("--task", required=True, help="env task, e.g. FetchPush-v4 or PointMaze_Ring-v3")
+                                epilog=f"Tasks with an expert: {tasks}.")
+    # Not argparse choices: a task without an expert gets the registry's one-line error naming the data route.
+    p.add_argument("--task", required=True, metavar="TASK", help=f"env task with a scripted expert: {tasks}")
     p.add_argument("--expert", default="auto", help="expert name (default: the task's expert)")
     p.add_argument("--episodes", type=int, default=50, help="episodes to save (default 50)")
     p.add_argument("--seed", type=int, default=None,
@@ -62,7 +67,10 @@ def main(argv: list[str] | None = None) -> int:
                   "observation_width": args.width, "camera_name": args.camera_name,
                   "episode_length": args.episode_length}
     if args.maze_map or args.start_cell or args.goal_cell:
-        if not args.task.startswith("PointMaze_"):
+        from lerobot_ddpm_head.envs.families import family_of_task
+
+        fam = family_of_task(args.task)
+        if fam is None or "maze_map" not in fam.env_kwargs:
             raise SystemExit(f"error: --maze-map/--start-cell/--goal-cell only apply to PointMaze tasks, "
                              f"not {args.task}.")
         try:
@@ -71,7 +79,11 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"error: --maze-map is not JSON ({e}): write it like '[[1,1,1],[1,0,1],[1,1,1]]'.")
         cfg_kwargs["start_cell"] = _cell(args.start_cell, "start-cell")
         cfg_kwargs["goal_cell"] = _cell(args.goal_cell, "goal-cell")
-    from lerobot_ddpm_head.recording.recorder import DatasetExistsError, RecordingSummary, record_dataset
+    from lerobot_ddpm_head.recording.recorder import (
+        DatasetExistsError,
+        RecordingSummary,
+        record_dataset,
+    )
 
     summary = RecordingSummary()
     try:

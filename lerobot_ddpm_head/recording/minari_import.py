@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import shutil
 import sys
 from pathlib import Path
 
@@ -44,14 +43,9 @@ def load_minari(dataset: str | Path):
                                 f"or pass its folder.") from None
 
 
-def _grid(maze_map) -> list[list[int]]:
-    return [[1 if v in (1, "1") else 0 for v in row] for row in maze_map]
-
-
 def config_for_minari(mds, task: str | None = None):
     """The EnvConfig matching a Minari dataset's env spec (or ``task``), checked against its spaces."""
-    from lerobot_ddpm_head.envs.configs import ALL_TASKS, config_for_task
-    from lerobot_ddpm_head.envs.mazes import CUSTOM_TASK, LAYOUTS
+    from lerobot_ddpm_head.envs.families import all_tasks, family_of_task
 
     env_spec = mds.spec.env_spec
     env_id = task or (env_spec.id if env_spec is not None else None)
@@ -59,20 +53,14 @@ def config_for_minari(mds, task: str | None = None):
         raise UnmappableDatasetError(f"Minari dataset {mds.spec.dataset_id!r} records no env spec: pass --task "
                                      f"(e.g. FetchPush-v4) to say which env it comes from.")
     env_id = env_id.split("/")[-1]
-    kwargs = dict(env_spec.kwargs) if env_spec is not None else {}
-    cfg_kwargs = {}
-    if env_id.startswith("PointMaze_") and env_id in LAYOUTS and "maze_map" in kwargs:
-        grid = _grid(kwargs["maze_map"])
-        if tuple(map(tuple, grid)) != LAYOUTS[env_id].maze_map:
-            env_id, cfg_kwargs = CUSTOM_TASK, {"maze_map": grid}
-    known = [t for ts in ALL_TASKS.values() for t in ts]
-    if env_id not in known:
+    fam = family_of_task(env_id)
+    if fam is None:
         raise UnmappableDatasetError(f"Minari dataset {mds.spec.dataset_id!r} comes from env {env_id!r}, which "
-                                     f"has no env type here: pass --task with one of {', '.join(known)} if its "
-                                     f"observations match.")
-    if env_id.startswith("FrankaKitchen") and "tasks_to_complete" in kwargs:
-        cfg_kwargs["tasks_to_complete"] = list(kwargs["tasks_to_complete"])
-    cfg = config_for_task(env_id, **cfg_kwargs)
+                                     f"has no env type here: pass --task with one of {', '.join(all_tasks())} if "
+                                     f"its observations match.")
+    kwargs = dict(env_spec.kwargs) if env_spec is not None else {}
+    env_id, cfg_kwargs = fam.from_minari(env_id, kwargs) if fam.from_minari else (env_id, {})
+    cfg = fam.config_cls(task=env_id, **cfg_kwargs)
     _check_spaces(mds, cfg)
     return cfg
 
@@ -105,47 +93,41 @@ def _success(ep, cfg, t: int) -> bool:
     for key in ("is_success", "success"):
         if key in infos:
             return bool(np.asarray(infos[key])[t + 1].any())  # infos are N+1 long (reset first)
-    return bool(ep.terminations[t]) and cfg.family == "pointmaze"
+    return bool(ep.terminations[t]) and cfg.env_family.terminates_on_success
+
+
+def _episode_frames(ep, cfg, task: str):
+    """The frames of one Minari episode (observations are N+1 long: the last one is not a frame)."""
+    from lerobot_ddpm_head.envs.wrappers import map_observation
+    from lerobot_ddpm_head.recording.dataset import build_frame
+
+    obs_at = (lambda t: {k: v[t] for k, v in ep.observations.items()}) if isinstance(
+        ep.observations, dict) else (lambda t: ep.observations[t])
+    for t in range(len(ep.actions)):
+        yield build_frame(cfg, map_observation(obs_at(t), cfg.spec), ep.actions[t], reward=ep.rewards[t],
+                          success=_success(ep, cfg, t), done=bool(ep.terminations[t] or ep.truncations[t]),
+                          episode_seed=-1, task=task)
 
 
 def import_minari(dataset: str | Path, root: str | Path, repo_id: str | None = None, *, task: str | None = None,
                   overwrite: bool = False, max_episodes: int | None = None, progress: bool = True):
     """Convert a Minari dataset to a LeRobotDataset at ``root``; returns ``(LeRobotDataset, EnvConfig)``."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from tqdm.auto import tqdm
 
-    from lerobot_ddpm_head.envs.wrappers import map_observation
-    from lerobot_ddpm_head.recording.recorder import DatasetExistsError, dataset_features
+    from lerobot_ddpm_head.recording.dataset import dataset_features, open_dataset
 
     mds = load_minari(dataset)
     cfg = config_for_minari(mds, task)
-    root = Path(root)
-    if root.exists() and any(root.iterdir()):
-        if not overwrite:
-            raise DatasetExistsError(f"{root} already exists: pass --overwrite to replace it.")
-        shutil.rmtree(root)
     repo_id = repo_id or f"local/{mds.spec.dataset_id.replace('/', '_')}"
-    ds = LeRobotDataset.create(repo_id=repo_id, fps=cfg.fps, features=dataset_features(cfg), root=root,
-                               robot_type=cfg.family, use_videos=False)
-    task_string = mds.spec.dataset_id
+    ds = open_dataset(cfg, dataset_features(cfg, use_videos=False), repo_id, Path(root), overwrite=overwrite,
+                      append=None, use_videos=False)
     n = mds.total_episodes if max_episodes is None else min(max_episodes, mds.total_episodes)
     try:
         for ep in tqdm(mds.iterate_episodes(), total=n, desc=f"import {mds.spec.dataset_id}", disable=not progress):
             if ds.num_episodes >= n:
                 break
-            n_steps = len(ep.actions)
-            obs_at = (lambda t: {k: v[t] for k, v in ep.observations.items()}) if isinstance(
-                ep.observations, dict) else (lambda t: ep.observations[t])
-            for t in range(n_steps):
-                m = map_observation(obs_at(t), cfg.spec)
-                ds.add_frame({
-                    "observation.state": m["agent_pos"], "observation.environment_state": m["environment_state"],
-                    "action": np.asarray(ep.actions[t], dtype=np.float32),
-                    "next.reward": np.array([ep.rewards[t]], dtype=np.float32),
-                    "next.success": np.array([_success(ep, cfg, t)], dtype=bool),
-                    "next.done": np.array([bool(ep.terminations[t] or ep.truncations[t])], dtype=bool),
-                    "episode_seed": np.array([-1], dtype=np.int64),
-                    "task": task_string})
+            for frame in _episode_frames(ep, cfg, mds.spec.dataset_id):
+                ds.add_frame(frame)
             ds.save_episode()
     finally:
         ds.finalize()
@@ -172,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    from lerobot_ddpm_head.recording.recorder import DatasetExistsError
+    from lerobot_ddpm_head.recording.dataset import DatasetExistsError
 
     try:
         ds, cfg = import_minari(a.dataset, a.root, a.repo_id, task=a.task, overwrite=a.overwrite,

@@ -1,38 +1,38 @@
 """Expert rollouts -> LeRobotDataset v3, through LeRobot's writer: create/resume -> add_frame -> save_episode
 -> finalize.
 
-Every frame holds the EnvConfig's features (``observation.state``, ``observation.environment_state``,
-``action``[, ``observation.image``]) plus ``next.reward``, ``next.success``, ``next.done`` and
-``episode_seed`` (the ``reset(seed=...)`` of its episode, so an episode can be replayed bit for bit).
-The recorded action is the one executed (expert + optional noise, clipped to [-1, 1]).
+Three small parts, as Minari's DataCollector splits its work: :func:`~lerobot_ddpm_head.recording.rollout.rollout`
+yields an episode's steps, :func:`~lerobot_ddpm_head.recording.dataset.build_frame` turns a step into a frame,
+and :func:`~lerobot_ddpm_head.recording.dataset.open_dataset` prepares the root (create, refuse, overwrite or
+append); the Minari importer uses the same frame builder and root preparation. Frames hold the EnvConfig's
+features plus ``next.reward``, ``next.success``, ``next.done`` and ``episode_seed`` (the ``reset(seed=...)``
+of the episode, so that it can be replayed bit for bit). The recorded action is the one executed (expert +
+optional noise, clipped to [-1, 1]).
 """
 
 from __future__ import annotations
 
 import logging
-import shutil
-import signal
-import threading
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from lerobot_ddpm_head.envs.configs import _RoboticsEnvConfig, config_for_task
-from lerobot_ddpm_head.experts.base import Expert, make_expert
+from lerobot_ddpm_head.experts import Expert, make_expert
+from lerobot_ddpm_head.recording.dataset import (
+    EXTRA_FEATURES,
+    DatasetExistsError,
+    build_frame,
+    dataset_features,
+    drop_partial_episode,
+    next_seed,
+    open_dataset,
+    sigint_deferred,
+)
+from lerobot_ddpm_head.recording.rollout import rollout
 
 log = logging.getLogger(__name__)
-EXTRA_FEATURES = {
-    "next.reward": {"dtype": "float32", "shape": (1,), "names": None},
-    "next.success": {"dtype": "bool", "shape": (1,), "names": None},
-    "next.done": {"dtype": "bool", "shape": (1,), "names": None},
-    "episode_seed": {"dtype": "int64", "shape": (1,), "names": None},
-}
-
-
-class DatasetExistsError(FileExistsError):
-    pass
+__all__ = ["EXTRA_FEATURES", "DatasetExistsError", "RecordingSummary", "dataset_features", "record_dataset",
+           "resolve_expert"]
 
 
 @dataclass
@@ -56,36 +56,6 @@ class RecordingSummary:
                 + ("; interrupted (the partial episode was dropped)" if self.interrupted else ""))
 
 
-@contextmanager
-def _sigint_deferred():
-    """Hold Ctrl-C while LeRobot writes an episode (an interrupt inside save_episode leaves a broken buffer);
-    re-raise it as KeyboardInterrupt once the episode is on disk."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    caught = []
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    if caught:
-        raise KeyboardInterrupt
-
-
-def _drop_partial_episode(ds) -> None:
-    try:
-        pending = ds.has_pending_frames()
-    except KeyError:  # a buffer left half-reset
-        pending = True
-    if pending:
-        ds.clear_episode_buffer()
-
-
-def dataset_features(cfg: _RoboticsEnvConfig, use_videos: bool = True) -> dict:
-    return {**cfg.dataset_features(use_videos=use_videos), **EXTRA_FEATURES}
-
-
 def _resolve_config(env, **cfg_kwargs) -> _RoboticsEnvConfig:
     if isinstance(env, _RoboticsEnvConfig):
         if cfg_kwargs:
@@ -106,37 +76,32 @@ def resolve_expert(task: str, expert) -> Expert:
     return exp
 
 
-def _open_dataset(cfg, features, repo_id, root: Path, overwrite: bool, append: bool, use_videos: bool):
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-    exists = (root / "meta" / "info.json").exists()
-    if exists and append:
-        ds = LeRobotDataset.resume(repo_id, root=root)
-        have = {k: (v["dtype"], tuple(v["shape"])) for k, v in ds.meta.features.items() if k in features}
-        want = {k: (v["dtype"], tuple(v["shape"])) for k, v in features.items()}
-        if have != want or ds.meta.fps != cfg.fps:
-            ds.finalize()
-            raise ValueError(f"cannot append to {root}: it holds features {have} at {ds.meta.fps} fps, this "
-                             f"recording writes {want} at {cfg.fps} fps; use another --root.")
-        return ds
-    if root.exists() and any(root.iterdir()):
-        if not overwrite:
-            raise DatasetExistsError(f"{root} already exists: pass overwrite=True (--overwrite) to replace it "
-                                     f"or append=True (--append) to add episodes.")
-        shutil.rmtree(root)
-    return LeRobotDataset.create(repo_id=repo_id, fps=cfg.fps, features=features, root=root,
-                                 robot_type=cfg.family, use_videos=use_videos)
+def _record_episode(ds, env, exp: Expert, cfg, ep_seed: int, action_noise: float, task: str) -> tuple[int, bool]:
+    """Roll out one episode into ``ds``'s episode buffer (not saved yet); returns ``(frames, success)``."""
+    n_frames = 0
+    for step in rollout(env, exp, ep_seed, action_noise=action_noise):
+        ds.add_frame(build_frame(cfg, step.obs, step.action, reward=step.reward, success=step.info["is_success"],
+                                 done=step.done, episode_seed=ep_seed, task=task))
+        n_frames += 1
+    return n_frames, bool(step.info["is_success"])
 
 
-def _next_seed(root: Path) -> int:
-    """One past the largest ``episode_seed`` already in the dataset's parquet files (0 if none)."""
-    import pyarrow.parquet as pq
-
-    best = -1
-    for f in sorted((root / "data").rglob("*.parquet")):
-        col = pq.read_table(f, columns=["episode_seed"]).column("episode_seed").to_pylist()
-        best = max([best] + [int(v[0] if isinstance(v, list) else v) for v in col])
-    return best + 1
+def _keep_or_drop(ds, summary: RecordingSummary, exp: Expert, n_frames: int, success: bool,
+                  only_success: bool) -> bool:
+    """Count the attempt; save the buffered episode (Ctrl-C held meanwhile) or discard it. True if saved."""
+    summary.attempted += 1
+    summary.successes += success
+    route = exp.info().get("route")
+    if isinstance(route, str):
+        summary.routes[route] = summary.routes.get(route, 0) + 1
+    if only_success and not success:
+        ds.clear_episode_buffer()
+        return False
+    with sigint_deferred():
+        ds.save_episode()
+        summary.saved += 1
+        summary.frames += n_frames
+    return True
 
 
 def record_dataset(
@@ -193,10 +158,10 @@ def record_dataset(
     exp = resolve_expert(cfg.task, expert)
     repo_id = repo_id or f"local/{cfg.task}"
     root = Path(root) if root is not None else HF_LEROBOT_HOME / repo_id
-    features = dataset_features(cfg, use_videos=use_videos)
-    ds = _open_dataset(cfg, features, repo_id, root, overwrite, append, use_videos)
+    ds = open_dataset(cfg, dataset_features(cfg, use_videos=use_videos), repo_id, root, overwrite=overwrite,
+                      append=append, use_videos=use_videos)
     if seed is None:
-        seed = _next_seed(root) if append else 0
+        seed = next_seed(root) if append else 0
     max_attempts = max_attempts or (4 * n_episodes if only_success else n_episodes)
     summary = summary if summary is not None else RecordingSummary()
     gym_env = cfg.make()
@@ -206,50 +171,13 @@ def record_dataset(
     try:
         while summary.saved < n_episodes and summary.attempted < max_attempts:
             ep_seed = seed + summary.attempted
-            rng = np.random.default_rng(ep_seed)
-            obs, info = gym_env.reset(seed=ep_seed)
-            exp.reset(gym_env, obs, rng)
-            n_frames = 0
-            while True:
-                action = exp.act(obs)
-                if action_noise > 0:
-                    action = action + rng.normal(0.0, action_noise, size=action.shape)
-                action = np.clip(action, -1.0, 1.0).astype(np.float32)
-                next_obs, reward, terminated, truncated, info = gym_env.step(action)
-                done = bool(terminated or truncated)
-                frame = {"observation.state": obs["agent_pos"],
-                         "observation.environment_state": obs["environment_state"],
-                         "action": action,
-                         "next.reward": np.array([reward], dtype=np.float32),
-                         "next.success": np.array([info["is_success"]], dtype=bool),
-                         "next.done": np.array([done], dtype=bool),
-                         "episode_seed": np.array([ep_seed], dtype=np.int64),
-                         "task": task_string}
-                if cfg.camera:
-                    frame["observation.image"] = obs["pixels"]
-                ds.add_frame(frame)
-                n_frames += 1
-                obs = next_obs
-                if done:
-                    break
-            summary.attempted += 1
-            success = bool(info["is_success"])
-            summary.successes += success
-            route = exp.info().get("route")
-            if isinstance(route, str):
-                summary.routes[route] = summary.routes.get(route, 0) + 1
-            if success or not only_success:
-                with _sigint_deferred():
-                    ds.save_episode()
-                    summary.saved += 1
-                    summary.frames += n_frames
+            n_frames, success = _record_episode(ds, gym_env, exp, cfg, ep_seed, action_noise, task_string)
+            if _keep_or_drop(ds, summary, exp, n_frames, success, only_success):
                 bar.update(1)
-            else:
-                ds.clear_episode_buffer()
             bar.set_postfix(success=f"{100 * summary.success_rate:.0f}%", tried=summary.attempted)
     except KeyboardInterrupt:
         summary.interrupted = True
-        _drop_partial_episode(ds)
+        drop_partial_episode(ds)
         raise
     finally:
         bar.close()

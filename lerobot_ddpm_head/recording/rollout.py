@@ -1,0 +1,39 @@
+"""One expert episode as a stream of steps: the recorder's rollout, apart from any dataset writing."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Step:
+    obs: dict  # the observation the action was chosen on
+    action: np.ndarray  # the executed action: expert + noise, clipped to [-1, 1], float32
+    reward: float
+    done: bool  # terminated or truncated
+    info: dict  # after the step (``info["is_success"]``)
+
+
+def rollout(env, expert, seed: int, *, action_noise: float = 0.0) -> Iterator[Step]:
+    """Reset ``env`` with ``seed`` and yield the expert's steps until the episode ends.
+
+    All randomness (the expert's choices, then the action noise) comes from ``default_rng(seed)``, so the
+    same seed gives the same episode bit for bit.
+    """
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    expert.reset(env, obs, rng)
+    while True:
+        action = expert.act(obs)
+        if action_noise > 0:
+            action = action + rng.normal(0.0, action_noise, size=action.shape)
+        action = np.clip(action, -1.0, 1.0).astype(np.float32)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        done = bool(terminated or truncated)
+        yield Step(obs, action, reward, done, info)
+        if done:
+            return
+        obs = next_obs
