@@ -23,8 +23,15 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 import numpy as np  # noqa: E402
 
-TASKS = ["FetchReach-v4", "FetchPush-v4", "FetchPickAndPlace-v4", "PointMaze_UMaze-v3", "PointMaze_Medium-v3",
-         "PointMaze_Large-v3", "PointMaze_Ring-v3"]
+TASKS = [
+    "FetchReach-v4",
+    "FetchPush-v4",
+    "FetchPickAndPlace-v4",
+    "PointMaze_UMaze-v3",
+    "PointMaze_Medium-v3",
+    "PointMaze_Large-v3",
+    "PointMaze_Ring-v3",
+]
 
 
 def measure_success(task: str, n_seeds: int) -> dict:
@@ -49,10 +56,17 @@ def measure_success(task: str, n_seeds: int) -> dict:
         if r is not None:
             routes[r if isinstance(r, str) else _ring_side(r)] += 1
     env.close()
-    return {"task": task, "expert": exp.name, "seeds": n_seeds, "success_final": float(np.mean(final)),
-            "success_any_step": float(np.mean(anyk)), "failed_seeds": [i for i, ok in enumerate(final) if not ok],
-            "mean_length": float(np.mean(lengths)), "routes": dict(routes),
-            "steps_per_s": steps / (time.perf_counter() - t0)}
+    return {
+        "task": task,
+        "expert": exp.name,
+        "seeds": n_seeds,
+        "success_final": float(np.mean(final)),
+        "success_any_step": float(np.mean(anyk)),
+        "failed_seeds": [i for i, ok in enumerate(final) if not ok],
+        "mean_length": float(np.mean(lengths)),
+        "routes": dict(routes),
+        "steps_per_s": steps / (time.perf_counter() - t0),
+    }
 
 
 def _ring_side(route) -> str:
@@ -67,12 +81,25 @@ def measure_recording(task: str, n_episodes: int, camera: bool) -> dict:
         root = Path(tmp) / "ds"
         s = RecordingSummary()
         t0 = time.perf_counter()
-        record_dataset(task, n_episodes=n_episodes, root=root, obs_type="pixels_state" if camera else "state",
-                       summary=s, progress=False)
+        record_dataset(
+            task,
+            n_episodes=n_episodes,
+            root=root,
+            obs_type="pixels_state" if camera else "state",
+            summary=s,
+            progress=False,
+        )
         wall = time.perf_counter() - t0
         size = sum(f.stat().st_size for f in root.rglob("*") if f.is_file())
-    return {"task": task, "camera": camera, "episodes": s.saved, "frames": s.frames,
-            "frames_per_s": s.frames / wall, "bytes": size, "bytes_per_frame": size / max(s.frames, 1)}
+    return {
+        "task": task,
+        "camera": camera,
+        "episodes": s.saved,
+        "frames": s.frames,
+        "frames_per_s": s.frames / wall,
+        "bytes": size,
+        "bytes_per_frame": size / max(s.frames, 1),
+    }
 
 
 def main():
@@ -82,8 +109,7 @@ def main():
     p.add_argument("--tasks", nargs="*", default=TASKS)
     p.add_argument("--out", default="benchmarks/experts.json")
     a = p.parse_args()
-    out = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version()}, "success": [],
-           "recording": []}
+    out = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version()}, "success": [], "recording": []}
     for task in a.tasks:
         r = measure_success(task, a.seeds)
         print(json.dumps(r), flush=True)

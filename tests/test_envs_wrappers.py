@@ -12,8 +12,9 @@ import pytest
 from lerobot_ddpm_head.envs.configs import config_for_task
 
 
-@pytest.mark.parametrize("task", ["FetchReach-v4", "FetchPush-v4", "PointMaze_Ring-v3", "AdroitHandPen-v1",
-                                  "FrankaKitchen-v1"])
+@pytest.mark.parametrize(
+    "task", ["FetchReach-v4", "FetchPush-v4", "PointMaze_Ring-v3", "AdroitHandPen-v1", "FrankaKitchen-v1"]
+)
 def test_observation_contract(task):
     cfg = config_for_task(task)
     env = cfg.make()
@@ -41,8 +42,7 @@ def test_fetch_mapping_matches_raw_observation():
 
 def test_camera_frame_and_fixed_ring_cells_and_no_leaked_xml():
     before = set(glob.glob(os.path.join(tempfile.gettempdir(), "ant_maze*.xml")))
-    cfg = config_for_task("PointMaze_Ring-v3", obs_type="pixels_state", observation_height=48,
-                          observation_width=64)
+    cfg = config_for_task("PointMaze_Ring-v3", obs_type="pixels_state", observation_height=48, observation_width=64)
     env = cfg.make()
     maze = env.unwrapped.maze
     for seed in range(3):
@@ -80,7 +80,7 @@ def test_pointmaze_terminates_with_success():
     env, exp = cfg.make(), make_expert("PointMaze_Ring-v3")
     obs, _ = env.reset(seed=0)
     exp.reset(env, obs, np.random.default_rng(0))
-    for t in range(cfg.episode_length):
+    for t in range(cfg.episode_length):  # noqa: B007  (t is read after the loop)
         obs, _, term, trunc, info = env.step(exp.act(obs))
         if term or trunc:
             break

@@ -25,9 +25,16 @@ def rollout(task, seed, policy=None):
     return info["is_success"], exp.info()
 
 
-@pytest.mark.parametrize("task,seeds", [("FetchReach-v4", [0, 1]), ("FetchPush-v4", [0, 1, 2]),
-                                        ("FetchPickAndPlace-v4", [0, 1]), ("PointMaze_UMaze-v3", [0, 1]),
-                                        ("PointMaze_Medium-v3", [0])])
+@pytest.mark.parametrize(
+    "task,seeds",
+    [
+        ("FetchReach-v4", [0, 1]),
+        ("FetchPush-v4", [0, 1, 2]),
+        ("FetchPickAndPlace-v4", [0, 1]),
+        ("PointMaze_UMaze-v3", [0, 1]),
+        ("PointMaze_Medium-v3", [0]),
+    ],
+)
 def test_expert_succeeds(task, seeds):
     assert all(rollout(task, s)[0] for s in seeds)
 

@@ -26,25 +26,33 @@ ENV = {**os.environ, "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1"}
 def ring(tmp_path_factory):
     root = tmp_path_factory.mktemp("ds") / "ring"
     s = RecordingSummary()
-    record_dataset("PointMaze_Ring-v3", n_episodes=4, root=root, repo_id="t/ring", seed=10, action_noise=0.1,
-                   progress=False, summary=s)
+    record_dataset(
+        "PointMaze_Ring-v3",
+        n_episodes=4,
+        root=root,
+        repo_id="t/ring",
+        seed=10,
+        action_noise=0.1,
+        progress=False,
+        summary=s,
+    )
     return root, s
 
 
 @pytest.fixture(scope="module")
 def push_cam(tmp_path_factory):
     root = tmp_path_factory.mktemp("ds") / "push"
-    record_dataset("FetchPush-v4", n_episodes=2, root=root, repo_id="t/push", obs_type="pixels_state",
-                   progress=False)
+    record_dataset("FetchPush-v4", n_episodes=2, root=root, repo_id="t/push", obs_type="pixels_state", progress=False)
     return root
 
 
 def episode(ds, e):
     idx = ds.meta.episodes[e]
     rows = ds.hf_dataset.select(range(idx["dataset_from_index"], idx["dataset_to_index"]))
-    return {k: torch.stack(list(rows[k])) if k != "task_index" else rows[k]
-            for k in ("observation.state", "observation.environment_state", "action", "next.success",
-                      "episode_seed")}
+    return {
+        k: torch.stack(list(rows[k])) if k != "task_index" else rows[k]
+        for k in ("observation.state", "observation.environment_state", "action", "next.success", "episode_seed")
+    }
 
 
 def test_dataset_loads_with_declared_features(ring):
@@ -82,8 +90,9 @@ def test_replay_recorded_actions_reproduces_states(which, request):
         n = len(ep["action"])
         for t in range(n):
             np.testing.assert_allclose(obs["agent_pos"], ep["observation.state"][t].numpy(), atol=1e-6)
-            np.testing.assert_allclose(obs["environment_state"], ep["observation.environment_state"][t].numpy(),
-                                       atol=1e-6)
+            np.testing.assert_allclose(
+                obs["environment_state"], ep["observation.environment_state"][t].numpy(), atol=1e-6
+            )
             obs, _, term, trunc, info = env.step(ep["action"][t].numpy())
         assert info["is_success"] == bool(ep["next.success"][-1]) and (term or trunc)
     env.close()
@@ -100,16 +109,25 @@ def test_refuses_overwrite_then_overwrites_and_appends(tmp_path):
     seeds = [int(episode(ds, e)["episode_seed"][0]) for e in range(3)]
     assert seeds == [0, 1, 2]  # append continues after the largest recorded seed
     with pytest.raises(ValueError, match="cannot append"):
-        record_dataset("FetchPush-v4", n_episodes=1, root=root, append=True, repo_id="local/FetchReach-v4",
-                       progress=False)
+        record_dataset(
+            "FetchPush-v4", n_episodes=1, root=root, append=True, repo_id="local/FetchReach-v4", progress=False
+        )
     record_dataset("FetchReach-v4", n_episodes=1, root=root, overwrite=True, progress=False)
     assert LeRobotDataset("local/FetchReach-v4", root=root).num_episodes == 1
 
 
 def test_only_success_keeps_successful_episodes(tmp_path):
     s = RecordingSummary()
-    ds = record_dataset("PointMaze_Ring-v3", n_episodes=2, root=tmp_path / "r", episode_length=84,
-                        only_success=True, max_attempts=12, progress=False, summary=s)
+    ds = record_dataset(
+        "PointMaze_Ring-v3",
+        n_episodes=2,
+        root=tmp_path / "r",
+        episode_length=84,
+        only_success=True,
+        max_attempts=12,
+        progress=False,
+        summary=s,
+    )
     ds = LeRobotDataset("local/PointMaze_Ring-v3", root=tmp_path / "r")
     assert all(bool(episode(ds, e)["next.success"][-1]) for e in range(ds.num_episodes))
     assert s.attempted >= s.saved == ds.num_episodes
@@ -120,9 +138,11 @@ def test_stats_feed_lerobot_normaliser(ring):
     from lerobot.processor import NormalizerProcessorStep
 
     ds = LeRobotDataset("t/ring", root=ring[0])
-    step = NormalizerProcessorStep(features={"observation.state": PolicyFeature(FeatureType.STATE, (4,))},
-                                   norm_map={FeatureType.STATE: NormalizationMode.MEAN_STD},
-                                   stats=ds.meta.stats)
+    step = NormalizerProcessorStep(
+        features={"observation.state": PolicyFeature(FeatureType.STATE, (4,))},
+        norm_map={FeatureType.STATE: NormalizationMode.MEAN_STD},
+        stats=ds.meta.stats,
+    )
     states = torch.stack([ds[i]["observation.state"] for i in range(len(ds))])
     normed = step._normalize_observation({"observation.state": states}, inverse=False)["observation.state"]
     assert normed.mean(0).abs().max() < 1e-3 and (normed.std(0) - 1).abs().max() < 0.05
@@ -130,9 +150,25 @@ def test_stats_feed_lerobot_normaliser(ring):
 
 def test_lerobot_dataset_viz_saves_rrd(ring, tmp_path):
     pytest.importorskip("rerun", reason="lerobot-dataset-viz needs rerun-sdk (pip install 'lerobot[viz]')")
-    out = subprocess.run([str(BIN / "lerobot-dataset-viz"), "--repo-id", "t/ring", "--root", str(ring[0]),
-                          "--episode-index", "0", "--save", "1", "--output-dir", str(tmp_path)],
-                         capture_output=True, text=True, timeout=180, env=ENV)
+    out = subprocess.run(
+        [
+            str(BIN / "lerobot-dataset-viz"),
+            "--repo-id",
+            "t/ring",
+            "--root",
+            str(ring[0]),
+            "--episode-index",
+            "0",
+            "--save",
+            "1",
+            "--output-dir",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+        env=ENV,
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     assert list(tmp_path.glob("*.rrd"))
 
@@ -148,8 +184,9 @@ def test_push_to_hub_uploads_the_dataset_folder(ring, monkeypatch, tmp_path):
     monkeypatch.setattr(huggingface_hub.HfApi, "create_tag", lambda self, *a, **kw: calls.append(("tag", kw)))
     monkeypatch.setattr(repocard.RepoCard, "push_to_hub", lambda self, **kw: calls.append(("card", kw)))
     root = tmp_path / "hub"
-    record_dataset("FetchReach-v4", n_episodes=1, root=root, repo_id="me/reach", push_to_hub=True,
-                   private=True, progress=False)
+    record_dataset(
+        "FetchReach-v4", n_episodes=1, root=root, repo_id="me/reach", push_to_hub=True, private=True, progress=False
+    )
     kinds = [c[0] for c in calls]
     assert kinds == ["create", "upload", "card", "tag"]
     assert calls[0][1]["repo_id"] == "me/reach" and calls[0][1]["private"] is True
@@ -159,16 +196,34 @@ def test_push_to_hub_uploads_the_dataset_folder(ring, monkeypatch, tmp_path):
 def test_cli_help_and_bad_input():
     out = subprocess.run([str(BIN / "ddpm-head-record"), "--help"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0 and "--only-success" in out.stdout and "--append" in out.stdout
-    out = subprocess.run([str(BIN / "ddpm-head-record"), "--task", "FetchSlide-v4", "--root", "/nonexistent/x"],
-                         capture_output=True, text=True, timeout=120, env=ENV)
+    out = subprocess.run(
+        [str(BIN / "ddpm-head-record"), "--task", "FetchSlide-v4", "--root", "/nonexistent/x"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=ENV,
+    )
     assert out.returncode == 2 and out.stderr.strip().splitlines()[-1].startswith("error: No scripted expert")
 
 
 def test_ctrl_c_leaves_a_loadable_dataset_of_complete_episodes(tmp_path):
     root = tmp_path / "int"
-    proc = subprocess.Popen([str(BIN / "ddpm-head-record"), "--task", "FetchReach-v4", "--episodes", "100000",
-                             "--root", str(root), "--no-progress"], env=ENV, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            str(BIN / "ddpm-head-record"),
+            "--task",
+            "FetchReach-v4",
+            "--episodes",
+            "100000",
+            "--root",
+            str(root),
+            "--no-progress",
+        ],
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.time() + 120
     # wait until a few episodes exist (each saved episode writes its parquet data file chunk)
     while time.time() < deadline and not list((root / "data").rglob("*.parquet")) if root.exists() else True:

@@ -14,5 +14,12 @@ from lerobot_ddpm_head.envs.configs import (
 )
 from lerobot_ddpm_head.envs.families import FAMILIES, EnvFamily
 
-__all__ = ["FAMILIES", "AdroitEnvConfig", "EnvFamily", "FetchEnvConfig", "KitchenEnvConfig", "PointMazeEnvConfig",
-           "config_for_task"]
+__all__ = [
+    "FAMILIES",
+    "AdroitEnvConfig",
+    "EnvFamily",
+    "FetchEnvConfig",
+    "KitchenEnvConfig",
+    "PointMazeEnvConfig",
+    "config_for_task",
+]

@@ -64,8 +64,10 @@ class _RoboticsEnvConfig(EnvConfig):
         if self.obs_type not in OBS_TYPES:
             raise ValueError(f"obs_type={self.obs_type!r} is not supported: use 'state' or 'pixels_state'.")
         if self.observation_height < 8 or self.observation_width < 8:
-            raise ValueError(f"camera size {self.observation_height}x{self.observation_width} is too small: "
-                             f"use at least 8x8 (96x96 is the default).")
+            raise ValueError(
+                f"camera size {self.observation_height}x{self.observation_width} is too small: "
+                f"use at least 8x8 (96x96 is the default)."
+            )
         spec = self._spec()  # validates the task
         if self.fps is None:
             self.fps = spec.fps
@@ -82,8 +84,12 @@ class _RoboticsEnvConfig(EnvConfig):
             self.features["pixels"] = PolicyFeature(
                 type=FeatureType.VISUAL, shape=(self.observation_height, self.observation_width, 3)
             )
-        self.features_map = {ACTION: ACTION, "agent_pos": OBS_STATE, "environment_state": OBS_ENV_STATE,
-                             "pixels": OBS_IMAGE}
+        self.features_map = {
+            ACTION: ACTION,
+            "agent_pos": OBS_STATE,
+            "environment_state": OBS_ENV_STATE,
+            "pixels": OBS_IMAGE,
+        }
 
     # ------------------------------------------------------------------ what LeRobot reads
     @property
@@ -131,14 +137,15 @@ class _RoboticsEnvConfig(EnvConfig):
         spec = self.spec
         feats = {
             OBS_STATE: {"dtype": "float32", "shape": (len(spec.state_names),), "names": spec.state_names},
-            OBS_ENV_STATE: {"dtype": "float32", "shape": (len(spec.env_state_names),),
-                            "names": spec.env_state_names},
+            OBS_ENV_STATE: {"dtype": "float32", "shape": (len(spec.env_state_names),), "names": spec.env_state_names},
             ACTION: {"dtype": "float32", "shape": (spec.action_dim,), "names": spec.action_names},
         }
         if self.camera:
-            feats[OBS_IMAGE] = {"dtype": "video" if use_videos else "image",
-                                "shape": (self.observation_height, self.observation_width, 3),
-                                "names": ["height", "width", "channels"]}
+            feats[OBS_IMAGE] = {
+                "dtype": "video" if use_videos else "image",
+                "shape": (self.observation_height, self.observation_width, 3),
+                "names": ["height", "width", "channels"],
+            }
         return feats
 
     def make(self, **overrides) -> gym.Env:
@@ -176,9 +183,11 @@ class PointMazeEnvConfig(_RoboticsEnvConfig):
 
     def _family_kwargs(self):  # the resolved layout (a named maze's fixed cells), not the raw fields
         lay = self.layout
-        return {"maze_map": [list(r) for r in lay.maze_map],
-                "start_cell": list(lay.start_cell) if lay.start_cell else None,
-                "goal_cell": list(lay.goal_cell) if lay.goal_cell else None}
+        return {
+            "maze_map": [list(r) for r in lay.maze_map],
+            "start_cell": list(lay.start_cell) if lay.start_cell else None,
+            "goal_cell": list(lay.goal_cell) if lay.goal_cell else None,
+        }
 
 
 @EnvConfig.register_subclass(ADROIT.name)
@@ -202,8 +211,10 @@ class KitchenEnvConfig(_RoboticsEnvConfig):
     def __post_init__(self):
         unknown = [t for t in self.tasks_to_complete if t not in specs.KITCHEN_SUBTASKS]
         if unknown or not self.tasks_to_complete:
-            raise ValueError(f"tasks_to_complete={self.tasks_to_complete!r}: each must be one of "
-                             f"{', '.join(specs.KITCHEN_SUBTASKS)} (at least one).")
+            raise ValueError(
+                f"tasks_to_complete={self.tasks_to_complete!r}: each must be one of "
+                f"{', '.join(specs.KITCHEN_SUBTASKS)} (at least one)."
+            )
         super().__post_init__()
 
 

@@ -38,10 +38,13 @@ def _set_camera(env, view: CameraView) -> None:
     if view.mujoco_camera is not None:
         cam_id = mujoco.mj_name2id(renderer.model, mujoco.mjtObj.mjOBJ_CAMERA, view.mujoco_camera)
         if cam_id < 0:
-            names = [mujoco.mj_id2name(renderer.model, mujoco.mjtObj.mjOBJ_CAMERA, i)
-                     for i in range(renderer.model.ncam)]
-            raise ValueError(f"camera_name={view.mujoco_camera!r} is not a camera of this model: use one of "
-                             f"{names} or leave it unset for the default view.")
+            names = [
+                mujoco.mj_id2name(renderer.model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(renderer.model.ncam)
+            ]
+            raise ValueError(
+                f"camera_name={view.mujoco_camera!r} is not a camera of this model: use one of "
+                f"{names} or leave it unset for the default view."
+            )
         renderer.camera_id = cam_id
     elif view.free is not None:
         renderer.default_cam_config = dict(view.free)
@@ -64,8 +67,13 @@ def make_pointmaze(spec: TaskSpec, make_kwargs: dict, maze_map=None, start_cell=
     from lerobot_ddpm_head.envs.mazes import resolve_layout
 
     layout = resolve_layout(spec.task, maze_map, start_cell, goal_cell)
-    env = gym.make(spec.gym_id, maze_map=[list(r) for r in layout.maze_map], continuing_task=False,
-                   reset_target=False, **make_kwargs)
+    env = gym.make(
+        spec.gym_id,
+        maze_map=[list(r) for r in layout.maze_map],
+        continuing_task=False,
+        reset_target=False,
+        **make_kwargs,
+    )
     # Every maze gym.make leaves ant_maze<time>.xml in the temp folder; the model is loaded already.
     tmp_xml = getattr(env.unwrapped, "tmp_xml_file_path", None)
     if tmp_xml and os.path.exists(tmp_xml):
@@ -84,8 +92,16 @@ def make_kitchen(spec: TaskSpec, make_kwargs: dict, tasks_to_complete=()):
     return gym.make(spec.gym_id, tasks_to_complete=list(tasks_to_complete), **make_kwargs), {}
 
 
-def make_robotics_env(family: str, task: str, obs_type: str = "state", width: int = 96, height: int = 96,
-                      camera_name: str | None = None, episode_length: int | None = None, **env_kwargs):
+def make_robotics_env(
+    family: str,
+    task: str,
+    obs_type: str = "state",
+    width: int = 96,
+    height: int = 96,
+    camera_name: str | None = None,
+    episode_length: int | None = None,
+    **env_kwargs,
+):
     """Upstream env (the family's builder) -> fast render settings -> :class:`LeRobotObservationWrapper`.
 
     ``env_kwargs`` are the family's own (``EnvFamily.env_kwargs``: PointMaze's layout, Kitchen's tasks);
@@ -102,13 +118,23 @@ def make_robotics_env(family: str, task: str, obs_type: str = "state", width: in
     import gymnasium_robotics
 
     gym.register_envs(gymnasium_robotics)
-    make_kwargs = {"render_mode": "rgb_array", "width": width, "height": height,
-                   "max_episode_steps": episode_length, "disable_env_checker": True}
+    make_kwargs = {
+        "render_mode": "rgb_array",
+        "width": width,
+        "height": height,
+        "max_episode_steps": episode_length,
+        "disable_env_checker": True,
+    }
     env, reset_options = fam.builder(spec, make_kwargs, **kwargs)
     _fast_render_settings(env)
     _set_camera(env, CameraView(mujoco_camera=camera_name) if camera_name is not None else fam.default_view)
-    return LeRobotObservationWrapper(env, spec, lambda raw, info: fam.success(raw, info, kwargs),
-                                     camera=obs_type == "pixels_state", reset_options=reset_options,
-                                     terminate_on_success=fam.terminates_on_success,
-                                     upstream_option_keys=fam.reset_option_keys,
-                                     task_description=fam.description(task))
+    return LeRobotObservationWrapper(
+        env,
+        spec,
+        lambda raw, info: fam.success(raw, info, kwargs),
+        camera=obs_type == "pixels_state",
+        reset_options=reset_options,
+        terminate_on_success=fam.terminates_on_success,
+        upstream_option_keys=fam.reset_option_keys,
+        task_description=fam.description(task),
+    )

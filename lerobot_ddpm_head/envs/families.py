@@ -108,27 +108,39 @@ def _pointmaze_from_minari(env_id: str, kwargs: Mapping[str, Any]) -> tuple[str,
 
 
 def _kitchen_from_minari(env_id: str, kwargs: Mapping[str, Any]) -> tuple[str, dict]:
-    return env_id, ({"tasks_to_complete": list(kwargs["tasks_to_complete"])} if "tasks_to_complete" in kwargs
-                    else {})
+    return env_id, ({"tasks_to_complete": list(kwargs["tasks_to_complete"])} if "tasks_to_complete" in kwargs else {})
 
 
 _CONFIGS = "lerobot_ddpm_head.envs.configs"
 _FACTORY = "lerobot_ddpm_head.envs.factory"
 
 FETCH = EnvFamily(
-    name="fetch", tasks=specs.FETCH_TASKS, default_task="FetchPush-v4", spec=specs.fetch_spec,
-    config_class=f"{_CONFIGS}:FetchEnvConfig", build=f"{_FACTORY}:make_upstream", success=_fetch_success,
+    name="fetch",
+    tasks=specs.FETCH_TASKS,
+    default_task="FetchPush-v4",
+    spec=specs.fetch_spec,
+    config_class=f"{_CONFIGS}:FetchEnvConfig",
+    build=f"{_FACTORY}:make_upstream",
+    success=_fetch_success,
     # A free camera that frames the table (the upstream default makes the block a few pixels at 96 px).
-    cameras={"front": CameraView(free={"lookat": [1.3, 0.75, 0.45], "distance": 1.1, "azimuth": 180.0,
-                                       "elevation": -40.0})},
-    descriptions={"FetchReach-v4": "Move the gripper to the red target.",
-                  "FetchPush-v4": "Push the block to the red target.",
-                  "FetchPickAndPlace-v4": "Pick up the block and place it at the red target.",
-                  "FetchSlide-v4": "Slide the puck to the red target."},
+    cameras={
+        "front": CameraView(free={"lookat": [1.3, 0.75, 0.45], "distance": 1.1, "azimuth": 180.0, "elevation": -40.0})
+    },
+    descriptions={
+        "FetchReach-v4": "Move the gripper to the red target.",
+        "FetchPush-v4": "Push the block to the red target.",
+        "FetchPickAndPlace-v4": "Pick up the block and place it at the red target.",
+        "FetchSlide-v4": "Slide the puck to the red target.",
+    },
 )
 POINTMAZE = EnvFamily(
-    name="pointmaze", tasks=POINTMAZE_TASKS, default_task="PointMaze_UMaze-v3", spec=specs.pointmaze_spec,
-    config_class=f"{_CONFIGS}:PointMazeEnvConfig", build=f"{_FACTORY}:make_pointmaze", success=_info_success,
+    name="pointmaze",
+    tasks=POINTMAZE_TASKS,
+    default_task="PointMaze_UMaze-v3",
+    spec=specs.pointmaze_spec,
+    config_class=f"{_CONFIGS}:PointMazeEnvConfig",
+    build=f"{_FACTORY}:make_pointmaze",
+    success=_info_success,
     env_kwargs={"maze_map": None, "start_cell": None, "goal_cell": None},
     terminates_on_success=True,  # continuing_task=False; is_success and termination are kept together
     reset_option_keys=("reset_cell", "goal_cell"),
@@ -136,12 +148,22 @@ POINTMAZE = EnvFamily(
     from_minari=_pointmaze_from_minari,
 )
 ADROIT = EnvFamily(
-    name="adroit", tasks=specs.ADROIT_TASKS, default_task="AdroitHandDoor-v1", spec=specs.adroit_spec,
-    config_class=f"{_CONFIGS}:AdroitEnvConfig", build=f"{_FACTORY}:make_upstream", success=_info_success,
+    name="adroit",
+    tasks=specs.ADROIT_TASKS,
+    default_task="AdroitHandDoor-v1",
+    spec=specs.adroit_spec,
+    config_class=f"{_CONFIGS}:AdroitEnvConfig",
+    build=f"{_FACTORY}:make_upstream",
+    success=_info_success,
 )
 KITCHEN = EnvFamily(
-    name="kitchen", tasks=specs.KITCHEN_TASKS, default_task="FrankaKitchen-v1", spec=specs.kitchen_spec,
-    config_class=f"{_CONFIGS}:KitchenEnvConfig", build=f"{_FACTORY}:make_kitchen", success=_kitchen_success,
+    name="kitchen",
+    tasks=specs.KITCHEN_TASKS,
+    default_task="FrankaKitchen-v1",
+    spec=specs.kitchen_spec,
+    config_class=f"{_CONFIGS}:KitchenEnvConfig",
+    build=f"{_FACTORY}:make_kitchen",
+    success=_kitchen_success,
     env_kwargs={"tasks_to_complete": specs.KITCHEN_DEFAULT_TASKS},
     from_minari=_kitchen_from_minari,
 )

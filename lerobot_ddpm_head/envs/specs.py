@@ -54,9 +54,7 @@ def _xyz(prefix: str) -> tuple[str, ...]:
 # object_rot 11:14, object_velp 14:17, object_velr 17:20, grip_velp 20:23, gripper_vel 23:25.
 _GRIPPER = ("finger_r", "finger_l")
 _GRIPPER_VEL = ("finger_r_vel", "finger_l_vel")
-_FETCH_REACH_AGENT = (
-    Slice("observation", 0, _xyz("grip") + _GRIPPER + _xyz("grip_vel") + _GRIPPER_VEL),
-)
+_FETCH_REACH_AGENT = (Slice("observation", 0, _xyz("grip") + _GRIPPER + _xyz("grip_vel") + _GRIPPER_VEL),)
 _FETCH_OBJ_AGENT = (
     Slice("observation", 0, _xyz("grip")),
     Slice("observation", 9, _GRIPPER),
@@ -80,25 +78,52 @@ _PM_ENV = (Slice("desired_goal", 0, ("goal_x", "goal_y")),)
 ADROIT_TASKS = ("AdroitHandDoor-v1", "AdroitHandHammer-v1", "AdroitHandPen-v1", "AdroitHandRelocate-v1")
 _ADROIT = {
     # task: (action_dim, n_hand_qpos, env names)
-    "AdroitHandDoor-v1": (28, 27, ("latch", "door_hinge") + _xyz("palm") + _xyz("handle")
-                          + _xyz("palm_minus_handle") + ("door_open",)),
-    "AdroitHandHammer-v1": (26, 27, tuple(f"obj_qvel_{i}" for i in range(6)) + _xyz("palm") + _xyz("hammer")
-                            + ("hammer_rot_a", "hammer_rot_b", "hammer_rot_c") + _xyz("nail") + ("nail_impact",)),
-    "AdroitHandPen-v1": (24, 24, _xyz("pen") + tuple(f"pen_vel_{i}" for i in range(6)) + _xyz("pen_orien")
-                         + _xyz("goal_orien") + _xyz("pen_minus_goal") + _xyz("orien_minus_goal")),
-    "AdroitHandRelocate-v1": (30, 30, _xyz("palm_minus_obj") + _xyz("palm_minus_target")
-                              + _xyz("obj_minus_target")),
+    "AdroitHandDoor-v1": (
+        28,
+        27,
+        ("latch", "door_hinge") + _xyz("palm") + _xyz("handle") + _xyz("palm_minus_handle") + ("door_open",),
+    ),
+    "AdroitHandHammer-v1": (
+        26,
+        27,
+        tuple(f"obj_qvel_{i}" for i in range(6))
+        + _xyz("palm")
+        + _xyz("hammer")
+        + ("hammer_rot_a", "hammer_rot_b", "hammer_rot_c")
+        + _xyz("nail")
+        + ("nail_impact",),
+    ),
+    "AdroitHandPen-v1": (
+        24,
+        24,
+        _xyz("pen")
+        + tuple(f"pen_vel_{i}" for i in range(6))
+        + _xyz("pen_orien")
+        + _xyz("goal_orien")
+        + _xyz("pen_minus_goal")
+        + _xyz("orien_minus_goal"),
+    ),
+    "AdroitHandRelocate-v1": (30, 30, _xyz("palm_minus_obj") + _xyz("palm_minus_target") + _xyz("obj_minus_target")),
 }
 
 # ---------------------------------------------------------------- Franka Kitchen
 KITCHEN_TASKS = ("FrankaKitchen-v1",)
-KITCHEN_SUBTASKS = ("bottom burner", "top burner", "light switch", "slide cabinet", "hinge cabinet",
-                    "microwave", "kettle")
+KITCHEN_SUBTASKS = (
+    "bottom burner",
+    "top burner",
+    "light switch",
+    "slide cabinet",
+    "hinge cabinet",
+    "microwave",
+    "kettle",
+)
 KITCHEN_DEFAULT_TASKS = ("microwave", "kettle", "light switch", "slide cabinet")  # --env.tasks_to_complete
-_KITCHEN_AGENT = (Slice("observation", 0, tuple(f"robot_qpos_{i}" for i in range(9))
-                        + tuple(f"robot_qvel_{i}" for i in range(9))),)
-_KITCHEN_ENV = (Slice("observation", 18, tuple(f"obj_qpos_{i}" for i in range(21))
-                      + tuple(f"obj_qvel_{i}" for i in range(20))),)
+_KITCHEN_AGENT = (
+    Slice("observation", 0, tuple(f"robot_qpos_{i}" for i in range(9)) + tuple(f"robot_qvel_{i}" for i in range(9))),
+)
+_KITCHEN_ENV = (
+    Slice("observation", 18, tuple(f"obj_qpos_{i}" for i in range(21)) + tuple(f"obj_qvel_{i}" for i in range(20))),
+)
 
 
 def fetch_spec(task: str, episode_length: int | None = None) -> TaskSpec:
@@ -106,7 +131,12 @@ def fetch_spec(task: str, episode_length: int | None = None) -> TaskSpec:
         raise ValueError(f"Unknown fetch task {task!r}: use one of {', '.join(FETCH_TASKS)}.")
     reach = task == "FetchReach-v4"
     return TaskSpec(
-        family="fetch", task=task, gym_id=task, fps=25, episode_length=episode_length or 50, action_dim=4,
+        family="fetch",
+        task=task,
+        gym_id=task,
+        fps=25,
+        episode_length=episode_length or 50,
+        action_dim=4,
         agent_pos=_FETCH_REACH_AGENT if reach else _FETCH_OBJ_AGENT,
         environment_state=(Slice("desired_goal", 0, _xyz("goal")),) if reach else _FETCH_OBJ_ENV,
         action_labels=("dx", "dy", "dz", "gripper"),
@@ -123,11 +153,22 @@ def pointmaze_spec(task: str, episode_length: int | None = None) -> TaskSpec:
         resolve_layout(task)  # raises the one-line "Unknown pointmaze task" error
     # Custom layouts are all run through PointMaze_UMaze-v3's entry point with `maze_map=` overridden.
     gym_id = task if task in POINTMAZE_BUILTIN else "PointMaze_UMaze-v3"
-    default_len = {"PointMaze_UMaze-v3": 300, "PointMaze_Open-v3": 300, "PointMaze_Medium-v3": 600,
-                   "PointMaze_Large-v3": 800}.get(task, 300)
+    default_len = {
+        "PointMaze_UMaze-v3": 300,
+        "PointMaze_Open-v3": 300,
+        "PointMaze_Medium-v3": 600,
+        "PointMaze_Large-v3": 800,
+    }.get(task, 300)
     return TaskSpec(
-        family="pointmaze", task=task, gym_id=gym_id, fps=50, episode_length=episode_length or default_len,
-        action_dim=2, agent_pos=_PM_AGENT, environment_state=_PM_ENV, action_labels=("fx", "fy"),
+        family="pointmaze",
+        task=task,
+        gym_id=gym_id,
+        fps=50,
+        episode_length=episode_length or default_len,
+        action_dim=2,
+        agent_pos=_PM_AGENT,
+        environment_state=_PM_ENV,
+        action_labels=("fx", "fy"),
     )
 
 
@@ -136,8 +177,13 @@ def adroit_spec(task: str, episode_length: int | None = None) -> TaskSpec:
         raise ValueError(f"Unknown adroit task {task!r}: use one of {', '.join(ADROIT_TASKS)}.")
     action_dim, n_hand, env_names = _ADROIT[task]
     return TaskSpec(
-        family="adroit", task=task, gym_id=task, fps=100, episode_length=episode_length or 200,
-        action_dim=action_dim, agent_pos=(Slice("flat", 0, tuple(f"hand_qpos_{i}" for i in range(n_hand))),),
+        family="adroit",
+        task=task,
+        gym_id=task,
+        fps=100,
+        episode_length=episode_length or 200,
+        action_dim=action_dim,
+        agent_pos=(Slice("flat", 0, tuple(f"hand_qpos_{i}" for i in range(n_hand))),),
         environment_state=(Slice("flat", n_hand, env_names),),
     )
 
@@ -146,6 +192,12 @@ def kitchen_spec(task: str, episode_length: int | None = None) -> TaskSpec:
     if task not in KITCHEN_TASKS:
         raise ValueError(f"Unknown kitchen task {task!r}: use FrankaKitchen-v1.")
     return TaskSpec(
-        family="kitchen", task=task, gym_id=task, fps=12, episode_length=episode_length or 280, action_dim=9,
-        agent_pos=_KITCHEN_AGENT, environment_state=_KITCHEN_ENV,
+        family="kitchen",
+        task=task,
+        gym_id=task,
+        fps=12,
+        episode_length=episode_length or 280,
+        action_dim=9,
+        agent_pos=_KITCHEN_AGENT,
+        environment_state=_KITCHEN_ENV,
     )

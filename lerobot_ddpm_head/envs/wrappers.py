@@ -15,15 +15,17 @@ import numpy as np
 
 from lerobot_ddpm_head.envs.specs import Slice, TaskSpec
 
-_EGL_HINT = ("headless MuJoCo rendering failed ({err}): install EGL (apt-get install libegl1 libgl1-mesa-dri) "
-             "and set MUJOCO_GL=egl, or install libosmesa6 and set MUJOCO_GL=osmesa.")
+_EGL_HINT = (
+    "headless MuJoCo rendering failed ({err}): install EGL (apt-get install libegl1 libgl1-mesa-dri) "
+    "and set MUJOCO_GL=egl, or install libosmesa6 and set MUJOCO_GL=osmesa."
+)
 
 
 def _gather(raw, slices: tuple[Slice, ...]) -> np.ndarray:
     parts = []
     for s in slices:
         src = raw if s.source == "flat" else raw[s.source]
-        parts.append(np.asarray(src, dtype=np.float64)[s.start:s.start + len(s.names)])
+        parts.append(np.asarray(src, dtype=np.float64)[s.start : s.start + len(s.names)])
     return np.concatenate(parts).astype(np.float32)
 
 
@@ -53,9 +55,18 @@ class LeRobotObservationWrapper(gym.Wrapper):
         terminate_on_success: end the episode on the first successful step.
     """
 
-    def __init__(self, env: gym.Env, spec: TaskSpec, success_fn: Callable, *, camera: bool = False,
-                 reset_options: dict | None = None, terminate_on_success: bool = False,
-                 task_description: str | None = None, upstream_option_keys: tuple[str, ...] = ()):
+    def __init__(
+        self,
+        env: gym.Env,
+        spec: TaskSpec,
+        success_fn: Callable,
+        *,
+        camera: bool = False,
+        reset_options: dict | None = None,
+        terminate_on_success: bool = False,
+        task_description: str | None = None,
+        upstream_option_keys: tuple[str, ...] = (),
+    ):
         super().__init__(env)
         self.spec_ = spec
         self._success_fn = success_fn

@@ -29,8 +29,10 @@ def expert_tasks() -> list[str]:
 def make_expert(task: str, **kwargs) -> Expert:
     """The scripted expert for ``task``; a one-line error names the tasks that have one."""
     if task not in EXPERTS:
-        raise ValueError(f"No scripted expert for task {task!r}: experts exist for {', '.join(EXPERTS)}; "
-                         f"for other tasks bring data (ddpm-head-import-minari).")
+        raise ValueError(
+            f"No scripted expert for task {task!r}: experts exist for {', '.join(EXPERTS)}; "
+            f"for other tasks bring data (ddpm-head-import-minari)."
+        )
     return EXPERTS[task](**kwargs)
 
 

@@ -64,8 +64,12 @@ class FetchPushExpert(Expert):
         else:
             s = 1.0 if self.route == "left" else -1.0
             side = block[:2] + s * 0.08 * perp
-            wps = [np.r_[grip[:2], z_low + 0.01], np.r_[side + 0.04 * d, z_low + 0.01],
-                   np.r_[side - 0.06 * d, z_low], pre]
+            wps = [
+                np.r_[grip[:2], z_low + 0.01],
+                np.r_[side + 0.04 * d, z_low + 0.01],
+                np.r_[side - 0.06 * d, z_low],
+                pre,
+            ]
         self.waypoints = wps
         self.phase = "approach"
 

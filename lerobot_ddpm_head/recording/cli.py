@@ -1,7 +1,7 @@
 """``ddpm-head-record``: roll out a scripted expert and write a LeRobotDataset v3.
 
-    ddpm-head-record --task PointMaze_Ring-v3 --episodes 100 --root data/ring --repo-id me/ring
-    ddpm-head-record --task FetchPush-v4 --episodes 200 --camera --only-success --action-noise 0.05
+ddpm-head-record --task PointMaze_Ring-v3 --episodes 100 --root data/ring --repo-id me/ring
+ddpm-head-record --task FetchPush-v4 --episodes 200 --camera --only-success --action-noise 0.05
 """
 
 from __future__ import annotations
@@ -18,15 +18,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     tasks = ", ".join(expert_tasks())
-    p = argparse.ArgumentParser(prog="ddpm-head-record", description=__doc__.split("\n\n")[0].split(": ", 1)[1],
-                                formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog=f"Tasks with an expert: {tasks}.")
+    p = argparse.ArgumentParser(
+        prog="ddpm-head-record",
+        description=__doc__.split("\n\n")[0].split(": ", 1)[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=f"Tasks with an expert: {tasks}.",
+    )
     # Not argparse choices: a task without an expert gets the registry's one-line error naming the data route.
     p.add_argument("--task", required=True, metavar="TASK", help=f"env task with a scripted expert: {tasks}")
     p.add_argument("--expert", default="auto", help="expert name (default: the task's expert)")
     p.add_argument("--episodes", type=int, default=50, help="episodes to save (default 50)")
-    p.add_argument("--seed", type=int, default=None,
-                   help="first reset seed; episode i uses seed+i (default 0, or continue after --append)")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="first reset seed; episode i uses seed+i (default 0, or continue after --append)",
+    )
     p.add_argument("--only-success", action="store_true", help="keep only successful episodes")
     p.add_argument("--max-attempts", type=int, default=None, help="rollouts at most (default 4x episodes)")
     p.add_argument("--action-noise", type=float, default=0.0, help="std of Gaussian noise on expert actions")
@@ -63,20 +70,27 @@ def _cell(text: str | None, name: str):
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    cfg_kwargs = {"obs_type": "pixels_state" if args.camera else "state", "observation_height": args.height,
-                  "observation_width": args.width, "camera_name": args.camera_name,
-                  "episode_length": args.episode_length}
+    cfg_kwargs = {
+        "obs_type": "pixels_state" if args.camera else "state",
+        "observation_height": args.height,
+        "observation_width": args.width,
+        "camera_name": args.camera_name,
+        "episode_length": args.episode_length,
+    }
     if args.maze_map or args.start_cell or args.goal_cell:
         from lerobot_ddpm_head.envs.families import family_of_task
 
         fam = family_of_task(args.task)
         if fam is None or "maze_map" not in fam.env_kwargs:
-            raise SystemExit(f"error: --maze-map/--start-cell/--goal-cell only apply to PointMaze tasks, "
-                             f"not {args.task}.")
+            raise SystemExit(
+                f"error: --maze-map/--start-cell/--goal-cell only apply to PointMaze tasks, not {args.task}."
+            )
         try:
             cfg_kwargs["maze_map"] = json.loads(args.maze_map) if args.maze_map else None
         except json.JSONDecodeError as e:
-            raise SystemExit(f"error: --maze-map is not JSON ({e}): write it like '[[1,1,1],[1,0,1],[1,1,1]]'.")
+            raise SystemExit(
+                f"error: --maze-map is not JSON ({e}): write it like '[[1,1,1],[1,0,1],[1,1,1]]'."
+            ) from None
         cfg_kwargs["start_cell"] = _cell(args.start_cell, "start-cell")
         cfg_kwargs["goal_cell"] = _cell(args.goal_cell, "goal-cell")
     from lerobot_ddpm_head.recording.recorder import (
@@ -87,11 +101,25 @@ def main(argv: list[str] | None = None) -> int:
 
     summary = RecordingSummary()
     try:
-        ds = record_dataset(args.task, args.expert, args.episodes, args.root, args.repo_id, seed=args.seed,
-                            only_success=args.only_success, action_noise=args.action_noise,
-                            overwrite=args.overwrite, append=args.append, max_attempts=args.max_attempts,
-                            use_videos=not args.images, push_to_hub=args.push_to_hub, private=args.private,
-                            progress=not args.no_progress, summary=summary, **cfg_kwargs)
+        ds = record_dataset(
+            args.task,
+            args.expert,
+            args.episodes,
+            args.root,
+            args.repo_id,
+            seed=args.seed,
+            only_success=args.only_success,
+            action_noise=args.action_noise,
+            overwrite=args.overwrite,
+            append=args.append,
+            max_attempts=args.max_attempts,
+            use_videos=not args.images,
+            push_to_hub=args.push_to_hub,
+            private=args.private,
+            progress=not args.no_progress,
+            summary=summary,
+            **cfg_kwargs,
+        )
     except KeyboardInterrupt:
         print(f"interrupted: {summary.line()}", file=sys.stderr)
         return 130

@@ -35,20 +35,31 @@ def dataset_features(cfg, use_videos: bool = True) -> dict:
     return {**cfg.dataset_features(use_videos=use_videos), **EXTRA_FEATURES}
 
 
-def build_frame(cfg, obs: Mapping[str, np.ndarray], action, *, reward: float, success: bool, done: bool,
-                episode_seed: int, task: str) -> dict:
+def build_frame(
+    cfg,
+    obs: Mapping[str, np.ndarray],
+    action,
+    *,
+    reward: float,
+    success: bool,
+    done: bool,
+    episode_seed: int,
+    task: str,
+) -> dict:
     """One ``add_frame`` dict: the env's observation keys renamed the way ``lerobot-eval`` renames them
     (``cfg.features_map``: ``agent_pos`` -> ``observation.state``, ``pixels`` -> ``observation.image`` ...),
     the executed action, and what followed it (``next.*``)."""
     frame = {cfg.features_map[key]: value for key, value in obs.items()}
-    frame.update({
-        ACTION: np.asarray(action, dtype=np.float32),
-        "next.reward": np.array([reward], dtype=np.float32),
-        "next.success": np.array([success], dtype=bool),
-        "next.done": np.array([done], dtype=bool),
-        "episode_seed": np.array([episode_seed], dtype=np.int64),
-        "task": task,
-    })
+    frame.update(
+        {
+            ACTION: np.asarray(action, dtype=np.float32),
+            "next.reward": np.array([reward], dtype=np.float32),
+            "next.success": np.array([success], dtype=bool),
+            "next.done": np.array([done], dtype=bool),
+            "episode_seed": np.array([episode_seed], dtype=np.int64),
+            "task": task,
+        }
+    )
     return frame
 
 
@@ -69,8 +80,16 @@ def prepare_root(root: Path, *, overwrite: bool = False, append: bool = False) -
     return False
 
 
-def open_dataset(cfg, features: dict, repo_id: str, root: Path, *, overwrite: bool = False,
-                 append: bool | None = False, use_videos: bool = True):
+def open_dataset(
+    cfg,
+    features: dict,
+    repo_id: str,
+    root: Path,
+    *,
+    overwrite: bool = False,
+    append: bool | None = False,
+    use_videos: bool = True,
+):
     """A writable LeRobotDataset at ``root``: resumed (``append``, after checking that it holds the same
     features at the same fps) or created. ``append=None``: appending is not offered (no hint about it)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -81,11 +100,14 @@ def open_dataset(cfg, features: dict, repo_id: str, root: Path, *, overwrite: bo
         want = {k: (v["dtype"], tuple(v["shape"])) for k, v in features.items()}
         if have != want or ds.meta.fps != cfg.fps:
             ds.finalize()
-            raise ValueError(f"cannot append to {root}: it holds features {have} at {ds.meta.fps} fps, this "
-                             f"recording writes {want} at {cfg.fps} fps; use another --root.")
+            raise ValueError(
+                f"cannot append to {root}: it holds features {have} at {ds.meta.fps} fps, this "
+                f"recording writes {want} at {cfg.fps} fps; use another --root."
+            )
         return ds
-    return LeRobotDataset.create(repo_id=repo_id, fps=cfg.fps, features=features, root=root,
-                                 robot_type=cfg.family, use_videos=use_videos)
+    return LeRobotDataset.create(
+        repo_id=repo_id, fps=cfg.fps, features=features, root=root, robot_type=cfg.family, use_videos=use_videos
+    )
 
 
 def next_seed(root: Path) -> int:

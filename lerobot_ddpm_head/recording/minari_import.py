@@ -38,9 +38,11 @@ def load_minari(dataset: str | Path):
     try:
         return minari.load_dataset(str(dataset), download=False)
     except FileNotFoundError as e:
-        raise FileNotFoundError(f"Minari dataset {str(dataset)!r} is not a folder nor a local id under "
-                                f"MINARI_DATASETS_PATH ({e}): download it first (`minari download {dataset}`) "
-                                f"or pass its folder.") from None
+        raise FileNotFoundError(
+            f"Minari dataset {str(dataset)!r} is not a folder nor a local id under "
+            f"MINARI_DATASETS_PATH ({e}): download it first (`minari download {dataset}`) "
+            f"or pass its folder."
+        ) from None
 
 
 def config_for_minari(mds, task: str | None = None):
@@ -50,14 +52,18 @@ def config_for_minari(mds, task: str | None = None):
     env_spec = mds.spec.env_spec
     env_id = task or (env_spec.id if env_spec is not None else None)
     if env_id is None:
-        raise UnmappableDatasetError(f"Minari dataset {mds.spec.dataset_id!r} records no env spec: pass --task "
-                                     f"(e.g. FetchPush-v4) to say which env it comes from.")
+        raise UnmappableDatasetError(
+            f"Minari dataset {mds.spec.dataset_id!r} records no env spec: pass --task "
+            f"(e.g. FetchPush-v4) to say which env it comes from."
+        )
     env_id = env_id.split("/")[-1]
     fam = family_of_task(env_id)
     if fam is None:
-        raise UnmappableDatasetError(f"Minari dataset {mds.spec.dataset_id!r} comes from env {env_id!r}, which "
-                                     f"has no env type here: pass --task with one of {', '.join(all_tasks())} if "
-                                     f"its observations match.")
+        raise UnmappableDatasetError(
+            f"Minari dataset {mds.spec.dataset_id!r} comes from env {env_id!r}, which "
+            f"has no env type here: pass --task with one of {', '.join(all_tasks())} if "
+            f"its observations match."
+        )
     kwargs = dict(env_spec.kwargs) if env_spec is not None else {}
     env_id, cfg_kwargs = fam.from_minari(env_id, kwargs) if fam.from_minari else (env_id, {})
     cfg = fam.config_cls(task=env_id, **cfg_kwargs)
@@ -74,18 +80,20 @@ def _check_spaces(mds, cfg) -> None:
     for s in spec.agent_pos + spec.environment_state:
         need[s.source] = max(need.get(s.source, 0), s.start + len(s.names))
     for source, n in need.items():
-        sub = space if source == "flat" else (space.spaces.get(source) if isinstance(space, gym.spaces.Dict)
-                                              else None)
+        sub = space if source == "flat" else (space.spaces.get(source) if isinstance(space, gym.spaces.Dict) else None)
         if not isinstance(sub, gym.spaces.Box) or len(sub.shape) != 1 or sub.shape[0] < n:
             got = sub if sub is not None else space
             raise UnmappableDatasetError(
                 f"cannot map observations of {mds.spec.dataset_id!r} to {cfg.type}/{cfg.task}: needs "
                 f"{'a flat Box' if source == 'flat' else repr(source)} with >= {n} dims, the dataset has {got}; "
-                f"pass --task naming the env it was recorded in.")
+                f"pass --task naming the env it was recorded in."
+            )
     act = mds.action_space
     if not isinstance(act, gym.spaces.Box) or act.shape != (spec.action_dim,):
-        raise UnmappableDatasetError(f"cannot map actions of {mds.spec.dataset_id!r}: {cfg.task} takes Box"
-                                     f"({spec.action_dim},), the dataset has {act}; pass --task naming its env.")
+        raise UnmappableDatasetError(
+            f"cannot map actions of {mds.spec.dataset_id!r}: {cfg.task} takes Box"
+            f"({spec.action_dim},), the dataset has {act}; pass --task naming its env."
+        )
 
 
 def _success(ep, cfg, t: int) -> bool:
@@ -101,16 +109,34 @@ def _episode_frames(ep, cfg, task: str):
     from lerobot_ddpm_head.envs.wrappers import map_observation
     from lerobot_ddpm_head.recording.dataset import build_frame
 
-    obs_at = (lambda t: {k: v[t] for k, v in ep.observations.items()}) if isinstance(
-        ep.observations, dict) else (lambda t: ep.observations[t])
+    obs_at = (
+        (lambda t: {k: v[t] for k, v in ep.observations.items()})
+        if isinstance(ep.observations, dict)
+        else (lambda t: ep.observations[t])
+    )
     for t in range(len(ep.actions)):
-        yield build_frame(cfg, map_observation(obs_at(t), cfg.spec), ep.actions[t], reward=ep.rewards[t],
-                          success=_success(ep, cfg, t), done=bool(ep.terminations[t] or ep.truncations[t]),
-                          episode_seed=-1, task=task)
+        yield build_frame(
+            cfg,
+            map_observation(obs_at(t), cfg.spec),
+            ep.actions[t],
+            reward=ep.rewards[t],
+            success=_success(ep, cfg, t),
+            done=bool(ep.terminations[t] or ep.truncations[t]),
+            episode_seed=-1,
+            task=task,
+        )
 
 
-def import_minari(dataset: str | Path, root: str | Path, repo_id: str | None = None, *, task: str | None = None,
-                  overwrite: bool = False, max_episodes: int | None = None, progress: bool = True):
+def import_minari(
+    dataset: str | Path,
+    root: str | Path,
+    repo_id: str | None = None,
+    *,
+    task: str | None = None,
+    overwrite: bool = False,
+    max_episodes: int | None = None,
+    progress: bool = True,
+):
     """Convert a Minari dataset to a LeRobotDataset at ``root``; returns ``(LeRobotDataset, EnvConfig)``."""
     from tqdm.auto import tqdm
 
@@ -119,8 +145,15 @@ def import_minari(dataset: str | Path, root: str | Path, repo_id: str | None = N
     mds = load_minari(dataset)
     cfg = config_for_minari(mds, task)
     repo_id = repo_id or f"local/{mds.spec.dataset_id.replace('/', '_')}"
-    ds = open_dataset(cfg, dataset_features(cfg, use_videos=False), repo_id, Path(root), overwrite=overwrite,
-                      append=None, use_videos=False)
+    ds = open_dataset(
+        cfg,
+        dataset_features(cfg, use_videos=False),
+        repo_id,
+        Path(root),
+        overwrite=overwrite,
+        append=None,
+        use_videos=False,
+    )
     n = mds.total_episodes if max_episodes is None else min(max_episodes, mds.total_episodes)
     try:
         for ep in tqdm(mds.iterate_episodes(), total=n, desc=f"import {mds.spec.dataset_id}", disable=not progress):
@@ -142,9 +175,11 @@ def eval_command(cfg) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="ddpm-head-import-minari",
-                                description="Convert a Minari dataset (local id or folder) into a LeRobotDataset "
-                                            "with the observation mapping of the matching --env.type.")
+    p = argparse.ArgumentParser(
+        prog="ddpm-head-import-minari",
+        description="Convert a Minari dataset (local id or folder) into a LeRobotDataset "
+        "with the observation mapping of the matching --env.type.",
+    )
     p.add_argument("dataset", help="Minari dataset id under MINARI_DATASETS_PATH, or a dataset folder")
     p.add_argument("--root", required=True, help="output LeRobotDataset folder")
     p.add_argument("--repo-id", default=None, help="output repo id (default local/<minari id>)")
@@ -157,8 +192,15 @@ def main(argv: list[str] | None = None) -> int:
     from lerobot_ddpm_head.recording.dataset import DatasetExistsError
 
     try:
-        ds, cfg = import_minari(a.dataset, a.root, a.repo_id, task=a.task, overwrite=a.overwrite,
-                                max_episodes=a.max_episodes, progress=not a.no_progress)
+        ds, cfg = import_minari(
+            a.dataset,
+            a.root,
+            a.repo_id,
+            task=a.task,
+            overwrite=a.overwrite,
+            max_episodes=a.max_episodes,
+            progress=not a.no_progress,
+        )
     except (UnmappableDatasetError, DatasetExistsError, FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

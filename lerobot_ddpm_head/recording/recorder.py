@@ -31,8 +31,14 @@ from lerobot_ddpm_head.recording.dataset import (
 from lerobot_ddpm_head.recording.rollout import rollout
 
 log = logging.getLogger(__name__)
-__all__ = ["EXTRA_FEATURES", "DatasetExistsError", "RecordingSummary", "dataset_features", "record_dataset",
-           "resolve_expert"]
+__all__ = [
+    "EXTRA_FEATURES",
+    "DatasetExistsError",
+    "RecordingSummary",
+    "dataset_features",
+    "record_dataset",
+    "resolve_expert",
+]
 
 
 @dataclass
@@ -51,9 +57,11 @@ class RecordingSummary:
 
     def line(self) -> str:
         fps = self.frames / max(self.seconds, 1e-9)
-        return (f"{self.saved} episodes saved ({self.frames} frames, {fps:.0f} frames/s); expert success "
-                f"{self.successes}/{self.attempted} = {100 * self.success_rate:.1f}%"
-                + ("; interrupted (the partial episode was dropped)" if self.interrupted else ""))
+        return (
+            f"{self.saved} episodes saved ({self.frames} frames, {fps:.0f} frames/s); expert success "
+            f"{self.successes}/{self.attempted} = {100 * self.success_rate:.1f}%"
+            + ("; interrupted (the partial episode was dropped)" if self.interrupted else "")
+        )
 
 
 def _resolve_config(env, **cfg_kwargs) -> _RoboticsEnvConfig:
@@ -71,8 +79,9 @@ def resolve_expert(task: str, expert) -> Expert:
         return expert
     exp = make_expert(task)
     if expert not in (None, "auto") and expert != exp.name:
-        raise ValueError(f"Expert {expert!r} does not exist for {task}: its expert is {exp.name!r} "
-                         f"(or leave --expert unset).")
+        raise ValueError(
+            f"Expert {expert!r} does not exist for {task}: its expert is {exp.name!r} (or leave --expert unset)."
+        )
     return exp
 
 
@@ -80,14 +89,23 @@ def _record_episode(ds, env, exp: Expert, cfg, ep_seed: int, action_noise: float
     """Roll out one episode into ``ds``'s episode buffer (not saved yet); returns ``(frames, success)``."""
     n_frames = 0
     for step in rollout(env, exp, ep_seed, action_noise=action_noise):
-        ds.add_frame(build_frame(cfg, step.obs, step.action, reward=step.reward, success=step.info["is_success"],
-                                 done=step.done, episode_seed=ep_seed, task=task))
+        ds.add_frame(
+            build_frame(
+                cfg,
+                step.obs,
+                step.action,
+                reward=step.reward,
+                success=step.info["is_success"],
+                done=step.done,
+                episode_seed=ep_seed,
+                task=task,
+            )
+        )
         n_frames += 1
     return n_frames, bool(step.info["is_success"])
 
 
-def _keep_or_drop(ds, summary: RecordingSummary, exp: Expert, n_frames: int, success: bool,
-                  only_success: bool) -> bool:
+def _keep_or_drop(ds, summary: RecordingSummary, exp: Expert, n_frames: int, success: bool, only_success: bool) -> bool:
     """Count the attempt; save the buffered episode (Ctrl-C held meanwhile) or discard it. True if saved."""
     summary.attempted += 1
     summary.successes += success
@@ -158,8 +176,15 @@ def record_dataset(
     exp = resolve_expert(cfg.task, expert)
     repo_id = repo_id or f"local/{cfg.task}"
     root = Path(root) if root is not None else HF_LEROBOT_HOME / repo_id
-    ds = open_dataset(cfg, dataset_features(cfg, use_videos=use_videos), repo_id, root, overwrite=overwrite,
-                      append=append, use_videos=use_videos)
+    ds = open_dataset(
+        cfg,
+        dataset_features(cfg, use_videos=use_videos),
+        repo_id,
+        root,
+        overwrite=overwrite,
+        append=append,
+        use_videos=use_videos,
+    )
     if seed is None:
         seed = next_seed(root) if append else 0
     max_attempts = max_attempts or (4 * n_episodes if only_success else n_episodes)
@@ -186,8 +211,9 @@ def record_dataset(
         summary.seconds = time.perf_counter() - t0
         log.info("%s -> %s: %s", cfg.task, root, summary.line())
     if summary.saved < n_episodes:
-        log.warning("only %d of %d episodes were successful within %d attempts", summary.saved, n_episodes,
-                    max_attempts)
+        log.warning(
+            "only %d of %d episodes were successful within %d attempts", summary.saved, n_episodes, max_attempts
+        )
     if push_to_hub:
         ds.push_to_hub(private=private)
     return ds
