@@ -89,7 +89,7 @@ def spaced_timesteps(num_train_timesteps: int, num_inference_steps: int, spacing
 
     Built from an integer index with integer arithmetic (see :class:`TimestepSpacing`), so every 1 <= n <= T
     gives n distinct steps in [0, T - 1]. diffusers computes the same values with float `arange`/`linspace`,
-    which can land on the other side of an exact half (e.g. T = 100, n = 24: 12.5 -> 13) and, for
+    which can land on the other side of an exact half (e.g. T = 100, n = 24: 37.5 -> 37) and, for
     'trailing', sometimes yields n + 1 values, the last one -1 (T = 100, n = 29, 31, 58, 62, 97).
     """
     T, n = num_train_timesteps, num_inference_steps
