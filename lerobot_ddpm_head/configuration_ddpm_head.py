@@ -178,7 +178,9 @@ class DdpmHeadConfig(PreTrainedConfig):
                 f"{list(NOISE_SCHEDULER_TYPES)} (upper case, as in LeRobot's diffusion policy)."
             )
         if self.denoiser_type not in DENOISER_TYPES:
-            raise ValueError(f"`denoiser_type`={self.denoiser_type!r} is not supported; use one of {list(DENOISER_TYPES)}.")
+            raise ValueError(
+                f"`denoiser_type`={self.denoiser_type!r} is not supported; use one of {list(DENOISER_TYPES)}."
+            )
         if self.guidance_condition not in GUIDANCE_CONDITIONS:
             raise ValueError(
                 f"`guidance_condition`={self.guidance_condition!r} is not supported; use one of {list(GUIDANCE_CONDITIONS)}."
@@ -214,7 +216,9 @@ class DdpmHeadConfig(PreTrainedConfig):
                 )
             bad = [d for d in self.down_dims if d % self.n_groups != 0]
             if bad:
-                raise ValueError(f"`down_dims`={list(self.down_dims)}: {bad} not divisible by `n_groups`={self.n_groups}.")
+                raise ValueError(
+                    f"`down_dims`={list(self.down_dims)}: {bad} not divisible by `n_groups`={self.n_groups}."
+                )
         if not 0.0 <= self.condition_dropout_prob < 1.0:
             raise ValueError(f"`condition_dropout_prob`={self.condition_dropout_prob} must lie in [0, 1).")
         if self.guidance_scale != 1.0 and self.condition_dropout_prob == 0.0:
@@ -228,7 +232,9 @@ class DdpmHeadConfig(PreTrainedConfig):
         if not 0.0 <= self.ema_decay < 1.0:
             raise ValueError(f"`ema_decay`={self.ema_decay} must lie in [0, 1).")
         if not self.vision_backbone.startswith("resnet"):
-            raise ValueError(f"`vision_backbone`={self.vision_backbone!r} must be a torchvision ResNet, e.g. 'resnet18'.")
+            raise ValueError(
+                f"`vision_backbone`={self.vision_backbone!r} must be a torchvision ResNet, e.g. 'resnet18'."
+            )
         if self.drop_n_last_frames is not None and (
             not isinstance(self.drop_n_last_frames, int) or self.drop_n_last_frames < 0
         ):

@@ -146,7 +146,11 @@ class ConditionalUnet1d(nn.Module):
             # input: the current features (c_in) concatenated with the skip connection (c_in)
             self.up.append(
                 nn.ModuleList(
-                    [block(c_in * 2, c_out), block(c_out, c_out), nn.ConvTranspose1d(c_out, c_out, 4, stride=2, padding=1)]
+                    [
+                        block(c_in * 2, c_out),
+                        block(c_out, c_out),
+                        nn.ConvTranspose1d(c_out, c_out, 4, stride=2, padding=1),
+                    ]
                 )
             )
         self.final = nn.Sequential(

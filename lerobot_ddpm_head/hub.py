@@ -70,7 +70,11 @@ def model_card(
         ]  # fmt: skip
     front.append("---")
 
-    env_flags = f" --env.type={env_type} --env.task={env_task}" if env_type and env_task else " --env.type=<type> --env.task=<task>"
+    env_flags = (
+        f" --env.type={env_type} --env.task={env_task}"
+        if env_type and env_task
+        else " --env.type=<type> --env.task=<task>"
+    )
     lines = [
         *front,
         "",
@@ -145,14 +149,18 @@ def push_checkpoint(
         raise ValueError(f"{ckpt} holds a '{policy_type}' policy, not ddpm_head; push it with LeRobot's own tools.")
     for needed in ("model.safetensors", "policy_preprocessor.json", "policy_postprocessor.json"):
         if not (ckpt / needed).is_file():
-            raise FileNotFoundError(f"{ckpt} lacks {needed}: push the whole pretrained_model folder that lerobot-train saved.")
+            raise FileNotFoundError(
+                f"{ckpt} lacks {needed}: push the whole pretrained_model folder that lerobot-train saved."
+            )
     info = None
     if eval_info is not None:
         info_path = Path(eval_info)
         if info_path.is_dir():
             info_path = info_path / "eval_info.json"
         if not info_path.is_file():
-            raise FileNotFoundError(f"--eval-info {eval_info}: no eval_info.json there (lerobot-eval writes it to its --output_dir).")
+            raise FileNotFoundError(
+                f"--eval-info {eval_info}: no eval_info.json there (lerobot-eval writes it to its --output_dir)."
+            )
         info = json.loads(info_path.read_text())
 
     cfg = DdpmHeadConfig.from_pretrained(ckpt)
@@ -165,7 +173,11 @@ def push_checkpoint(
         env_type=env.get("type"),
         env_task=env.get("task"),
         eval_info=info,
-        train={"steps": train_cfg.get("steps"), "batch_size": train_cfg.get("batch_size"), "seed": train_cfg.get("seed")},
+        train={
+            "steps": train_cfg.get("steps"),
+            "batch_size": train_cfg.get("batch_size"),
+            "seed": train_cfg.get("seed"),
+        },
     )
     api = api or HfApi(token=token)
     repo_id = api.create_repo(repo_id=repo_id, private=private, exist_ok=True).repo_id

@@ -30,10 +30,9 @@ from collections.abc import Callable
 
 import torch
 import torch.nn.functional as F  # noqa: N812
-from torch import Tensor, nn
-
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
+from torch import Tensor, nn
 
 from lerobot_ddpm_head import validation
 from lerobot_ddpm_head.configuration_ddpm_head import DdpmHeadConfig

@@ -89,29 +89,45 @@ def check_stats(config, stats: Mapping[str, Mapping[str, Any]] | None) -> None:
         values = {s: torch.as_tensor(have[s], dtype=torch.float64) for s in needed}
         for s, v in values.items():
             if not bool(torch.isfinite(v).all()):
-                raise ValueError(f"dataset stats '{s}' of {key!r} contain NaN or inf ({v.tolist()}); recompute the dataset's stats.")
+                raise ValueError(
+                    f"dataset stats '{s}' of {key!r} contain NaN or inf ({v.tolist()}); recompute the dataset's stats."
+                )
         lo, hi = values[needed[0]], values[needed[1]]
         if mode is NormalizationMode.MIN_MAX:
             if bool((lo > hi).any()):
-                raise ValueError(f"dataset stats of {key!r} have min > max ({lo.tolist()} > {hi.tolist()}); recompute the dataset's stats.")
+                raise ValueError(
+                    f"dataset stats of {key!r} have min > max ({lo.tolist()} > {hi.tolist()}); recompute the dataset's stats."
+                )
             flat = (hi - lo) == 0
         else:
             if bool((hi < 0).any()):
-                raise ValueError(f"dataset stats of {key!r} have a negative std ({hi.tolist()}); recompute the dataset's stats.")
+                raise ValueError(
+                    f"dataset stats of {key!r} have a negative std ({hi.tolist()}); recompute the dataset's stats."
+                )
             flat = hi == 0
         if bool(flat.any()) and ft.type.value != "ACTION":
             dims = torch.nonzero(flat.flatten()).flatten().tolist()
             logger.warning(
                 "%r is constant in the dataset at dims %s (%s range 0): LeRobot normalises with eps=1e-8 there, so "
                 "any other value at inference becomes huge; drop those dims or make sure they stay constant.",
-                key, dims[:10], mode.value,
+                key,
+                dims[:10],
+                mode.value,
             )
 
 
 # Fields that define what the trained network computes, so that another value at loading (e.g. a
 # `lerobot-eval --policy.path=ckpt --policy.<field>=...` override) would silently misuse the weights.
 # Network sizes are not listed: another size fails the tensor shape check below anyway.
-TRAINED_FIELDS = ("prediction_type", "beta_schedule", "num_train_timesteps", "beta_start", "beta_end", "n_obs_steps", "horizon")
+TRAINED_FIELDS = (
+    "prediction_type",
+    "beta_schedule",
+    "num_train_timesteps",
+    "beta_start",
+    "beta_end",
+    "n_obs_steps",
+    "horizon",
+)
 
 
 def check_trained_fields(config, saved: Mapping[str, Any], folder) -> None:
@@ -163,7 +179,9 @@ def check_trained_fields(config, saved: Mapping[str, Any], folder) -> None:
         else:
             same = trained == asked
         if not same:
-            refuse(name, trained, asked, f"drop the override (or pass --policy.{name}={trained}), or train a new policy")
+            refuse(
+                name, trained, asked, f"drop the override (or pass --policy.{name}={trained}), or train a new policy"
+            )
 
 
 def load_checked_state_dict(policy: torch.nn.Module, model_file: str, device: str) -> None:
@@ -197,7 +215,8 @@ def load_checked_state_dict(policy: torch.nn.Module, model_file: str, device: st
             "suggests a migration script, which is not the fix): copy them from the lerobot-train checkpoint folder "
             "(checkpoints/<step>/pretrained_model), or rebuild them with make_ddpm_head_pre_post_processors(config, "
             "dataset_stats) and save_pretrained(folder).",
-            folder, missing_processors,
+            folder,
+            missing_processors,
         )
     loaded = load_file(model_file, device=device)
     own = policy.state_dict()

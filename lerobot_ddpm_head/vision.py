@@ -6,6 +6,8 @@ BatchNorm is swapped for GroupNorm, which behaves the same in training and evalu
 the weights; a random crop is the only augmentation (a centre crop at evaluation).
 
 Weights are never downloaded: ``pretrained_backbone_weights`` is a path to a local torchvision state dict.
+Pretrained weights keep their BatchNorm layers (``use_group_norm=False``): a fresh GroupNorm would replace
+the loaded normalisation weights, so the config refuses that combination and so does :class:`RgbEncoder`.
 """
 
 from __future__ import annotations
@@ -78,6 +80,11 @@ class RgbEncoder(nn.Module):
         num_keypoints: int = 32,
     ):
         super().__init__()
+        if pretrained_backbone_weights is not None and use_group_norm:
+            raise ValueError(
+                f"`pretrained_backbone_weights`={pretrained_backbone_weights!r} with `use_group_norm`=True would replace "
+                "the loaded BatchNorm layers by freshly initialised GroupNorm; pass use_group_norm=False."
+            )
         self.resize_shape = tuple(resize_shape) if resize_shape is not None else None
         self.crop_shape = tuple(crop_shape) if crop_shape is not None else None
         self.crop_is_random = crop_is_random
@@ -86,8 +93,9 @@ class RgbEncoder(nn.Module):
             _replace_batchnorm_with_groupnorm(net)
         self.trunk = nn.Sequential(*list(net.children())[:-2])  # drop avgpool and fc
         h, w = self.crop_shape or self.resize_shape or image_shape[1:]
-        with torch.no_grad():
-            fmap = self.trunk(torch.zeros(1, image_shape[0], h, w))  # (1, C, h', w')
+        with torch.no_grad():  # in eval mode: a BatchNorm trunk must not fold this zero image into its running stats
+            fmap = self.trunk.eval()(torch.zeros(1, image_shape[0], h, w))  # (1, C, h', w')
+        self.trunk.train()
         self.pool = SpatialSoftmax(fmap.shape[1], fmap.shape[2], fmap.shape[3], num_keypoints)
         self.feature_dim = 2 * num_keypoints
         self.out = nn.Sequential(nn.Linear(self.feature_dim, self.feature_dim), nn.ReLU())

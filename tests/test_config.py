@@ -12,13 +12,24 @@ from lerobot_ddpm_head import DdpmHeadConfig
 from lerobot_ddpm_head.modeling_ddpm_head import DdpmHeadPolicy
 
 BAD_FIELDS = [
-    ({"beta_schedule": "cosin"}, r"`?beta_schedule`?='cosin' is not a known noise schedule; use one of .*'squaredcos_cap_v2'"),
-    ({"prediction_type": "noise"}, r"`?prediction_type`?='noise' is not a known prediction target; use one of 'epsilon'"),
-    ({"noise_scheduler_type": "ddim"}, r"`noise_scheduler_type`='ddim' is not supported; use one of \['DDPM', 'DDIM'\]"),
+    (
+        {"beta_schedule": "cosin"},
+        r"`?beta_schedule`?='cosin' is not a known noise schedule; use one of .*'squaredcos_cap_v2'",
+    ),
+    (
+        {"prediction_type": "noise"},
+        r"`?prediction_type`?='noise' is not a known prediction target; use one of 'epsilon'",
+    ),
+    (
+        {"noise_scheduler_type": "ddim"},
+        r"`noise_scheduler_type`='ddim' is not supported; use one of \['DDPM', 'DDIM'\]",
+    ),
     ({"timestep_spacing": "even"}, r"`?timestep_spacing`?='even' is not a known spacing"),
     ({"num_inference_steps": 200}, r"`num_inference_steps`=200 must be between 1 and `num_train_timesteps`=100"),
-    ({"denoiser_type": "unet", "horizon": 10, "down_dims": (64, 128, 256), "n_action_steps": 4},
-     r"`horizon`=10 cannot be downsampled by the U-Net.*multiple of 4 \(e.g. 8 or 12\)"),
+    (
+        {"denoiser_type": "unet", "horizon": 10, "down_dims": (64, 128, 256), "n_action_steps": 4},
+        r"`horizon`=10 cannot be downsampled by the U-Net.*multiple of 4 \(e.g. 8 or 12\)",
+    ),
     ({"n_action_steps": 16}, r"`n_action_steps`=16 is longer than what a chunk covers.*= 15"),
     ({"guidance_scale": 2.0}, r"`guidance_scale`=2.0 needs an unconditional model.*condition_dropout_prob=0.1"),
     ({"eta": 1.5}, r"`eta`=1.5 must lie in \[0, 1\]"),
@@ -27,9 +38,13 @@ BAD_FIELDS = [
     ({"ddpm_variance": "large"}, r"`?ddpm_variance`?='large' is not a known DDPM variance"),
     ({"ema_decay": 1.0}, r"`ema_decay`=1.0 must lie in \[0, 1\)"),
     ({"horizon": 0}, r"`horizon`=0 must be a positive integer"),
-    ({"pretrained_backbone_weights": "resnet18.pth"},
-     (r"`pretrained_backbone_weights`='resnet18.pth' with `use_group_norm`=True would replace the loaded BatchNorm.*"
-      r"--policy.use_group_norm=false")),
+    (
+        {"pretrained_backbone_weights": "resnet18.pth"},
+        (
+            r"`pretrained_backbone_weights`='resnet18.pth' with `use_group_norm`=True would replace the loaded BatchNorm.*"
+            r"--policy.use_group_norm=false"
+        ),
+    ),
     ({"drop_n_last_frames": -1}, r"`drop_n_last_frames`=-1 must be an integer >= 0, or null"),
 ]
 
@@ -64,15 +79,22 @@ def test_feature_checks():
         DdpmHeadPolicy(make_config(input_features={}))
     img = lambda h, w: PolicyFeature(FeatureType.VISUAL, (3, h, w))  # noqa: E731
     with pytest.raises(ValueError, match=r"images of unequal size.*resize_shape"):
-        DdpmHeadPolicy(make_config(input_features={"observation.images.a": img(32, 32), "observation.images.b": img(48, 48)}))
+        DdpmHeadPolicy(
+            make_config(input_features={"observation.images.a": img(32, 32), "observation.images.b": img(48, 48)})
+        )
     with pytest.raises(ValueError, match="guidance_condition`='goal' drops 'observation.environment_state'"):
         DdpmHeadPolicy(make_config(input_features={"observation.state": PolicyFeature(FeatureType.STATE, (4,))},
                                    condition_dropout_prob=0.1, guidance_condition="goal"))  # fmt: skip
     with pytest.raises(ValueError, match=r"`crop_shape`=\[64, 64\] does not fit in images of size \(32, 32\)"):
         DdpmHeadPolicy(make_config(input_features={"observation.image": img(32, 32)}, crop_shape=(64, 64)))
     with pytest.raises(FileNotFoundError, match="never downloads weights"):
-        DdpmHeadPolicy(make_config(input_features={"observation.image": img(32, 32)}, pretrained_backbone_weights="/nope.pth",
-                                   use_group_norm=False))
+        DdpmHeadPolicy(
+            make_config(
+                input_features={"observation.image": img(32, 32)},
+                pretrained_backbone_weights="/nope.pth",
+                use_group_norm=False,
+            )
+        )
 
 
 @pytest.mark.parametrize(
@@ -104,3 +126,22 @@ def test_drop_n_last_frames_round_trips_and_is_what_lerobots_sampler_drops(tmp_p
     # lerobot_train.py builds its sampler with getattr(cfg, "drop_n_last_frames", 0)
     sampler = EpisodeAwareSampler([0, 40], [40, 70], drop_n_last_frames=getattr(loaded, "drop_n_last_frames", 0))
     assert sorted(sampler.indices) == [*range(40 - 17), *range(40, 70 - 17)]
+
+
+def test_pretrained_backbone_weights_reach_the_trunk_with_batchnorm_kept(tmp_path):
+    import torch
+    import torchvision
+
+    from lerobot_ddpm_head.vision import RgbEncoder
+
+    net = torchvision.models.resnet18(weights=None)
+    torch.nn.init.normal_(net.bn1.weight)  # not the default init, so that "kept" is visible
+    torch.nn.init.normal_(net.bn1.running_mean)
+    torch.save(net.state_dict(), tmp_path / "resnet18.pth")
+    enc = RgbEncoder((3, 32, 32), pretrained_backbone_weights=str(tmp_path / "resnet18.pth"), use_group_norm=False)
+    bn = enc.trunk[1]
+    assert isinstance(bn, torch.nn.BatchNorm2d) and torch.equal(bn.weight, net.bn1.weight)
+    assert torch.equal(bn.running_mean, net.bn1.running_mean)  # the shape probe at construction did not update it
+    assert enc.trunk.training
+    with pytest.raises(ValueError, match="pass use_group_norm=False"):
+        RgbEncoder((3, 32, 32), pretrained_backbone_weights=str(tmp_path / "resnet18.pth"))

@@ -42,7 +42,14 @@ class FakeHub:
             p.relative_to(folder).as_posix() for p in folder.rglob("*")
             if p.is_file() and (allow_patterns is None or any(p.match(pat) for pat in allow_patterns))
         )  # fmt: skip
-        self.uploads.append({"repo_id": repo_id, "files": files, "kw": kw, "readme": (folder / "README.md").read_text() if (folder / "README.md").exists() else None})
+        self.uploads.append(
+            {
+                "repo_id": repo_id,
+                "files": files,
+                "kw": kw,
+                "readme": (folder / "README.md").read_text() if (folder / "README.md").exists() else None,
+            }
+        )
         repo_dir = self.cache / f"models--{repo_id.replace('/', '--')}"
         snap = repo_dir / "snapshots" / COMMIT
         for rel in files:
@@ -50,7 +57,10 @@ class FakeHub:
             shutil.copy2(folder / rel, snap / rel)
         (repo_dir / "refs").mkdir(parents=True, exist_ok=True)
         (repo_dir / "refs" / "main").write_text(COMMIT)
-        return SimpleNamespace(commit_url=f"https://hub.invalid/{repo_id}/commit/{COMMIT}", repo_url=SimpleNamespace(url=f"https://hub.invalid/{repo_id}"))
+        return SimpleNamespace(
+            commit_url=f"https://hub.invalid/{repo_id}/commit/{COMMIT}",
+            repo_url=SimpleNamespace(url=f"https://hub.invalid/{repo_id}"),
+        )
 
 
 @pytest.fixture
@@ -72,7 +82,9 @@ def checkpoint(tmp_path):
     policy.save_pretrained(ckpt)
     pre.save_pretrained(ckpt)
     post.save_pretrained(ckpt)
-    train = TrainPipelineConfig(dataset=DatasetConfig(repo_id="me/ring"), policy=cfg, env=PointMazeEnvConfig(task="PointMaze_Ring-v3"), steps=7)
+    train = TrainPipelineConfig(
+        dataset=DatasetConfig(repo_id="me/ring"), policy=cfg, env=PointMazeEnvConfig(task="PointMaze_Ring-v3"), steps=7
+    )
     train.save_pretrained(ckpt)
     return ckpt, policy, train
 
@@ -94,7 +106,9 @@ print(json.dumps(post(policy.select_action(obs)).tolist()))
 
 
 def _act(path: str, env: dict) -> list:
-    out = subprocess.run([sys.executable, "-c", LOAD_AND_ACT, path], capture_output=True, text=True, env=env, timeout=300)
+    out = subprocess.run(
+        [sys.executable, "-c", LOAD_AND_ACT, path], capture_output=True, text=True, env=env, timeout=300
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     return json.loads(out.stdout.strip().splitlines()[-1])
 

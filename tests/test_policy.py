@@ -74,7 +74,11 @@ def test_the_batch_is_not_mutated():
     batch = make_batch(cfg)
     before = copy.deepcopy(batch)
     policy.forward(batch)
-    obs = {"observation.state": torch.randn(1, 4), "observation.environment_state": torch.randn(1, 2), "action": torch.zeros(1, 2)}
+    obs = {
+        "observation.state": torch.randn(1, 4),
+        "observation.environment_state": torch.randn(1, 2),
+        "action": torch.zeros(1, 2),
+    }
     obs_before = copy.deepcopy(obs)
     policy.eval().select_action(obs)
     for b, ref in ((batch, before), (obs, obs_before)):
@@ -103,7 +107,9 @@ def test_save_load_is_bit_exact_with_ema(tmp_path):
     assert all(torch.equal(sd[k], sd2[k]) for k in sd)
     noise = torch.randn(2, policy.config.horizon, 2)
     batch = make_batch(policy.config, batch_size=2)
-    torch.testing.assert_close(policy.predict_action_chunk(batch, noise=noise), loaded.predict_action_chunk(batch, noise=noise), rtol=0, atol=0)
+    torch.testing.assert_close(
+        policy.predict_action_chunk(batch, noise=noise), loaded.predict_action_chunk(batch, noise=noise), rtol=0, atol=0
+    )
 
 
 def test_sampler_settings_change_on_a_loaded_checkpoint(tmp_path):
@@ -164,12 +170,17 @@ def test_image_inputs_with_a_resnet_encoder():
     assert policy.model.encoder.rgb_encoders[0].trunk[0].weight.grad is not None
     assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in policy.modules())  # group norm
     policy.eval()
-    assert policy.select_action({"observation.state": torch.randn(2, 4), "observation.image": torch.rand(2, 3, 40, 40)}).shape == (2, 2)
+    assert policy.select_action(
+        {"observation.state": torch.randn(2, 4), "observation.image": torch.rand(2, 3, 40, 40)}
+    ).shape == (2, 2)
 
 
 def test_nan_observations_raise_instead_of_acting():
     policy = DdpmHeadPolicy(make_config()).eval()
-    obs = {"observation.state": torch.tensor([[0.0, float("nan"), 0.0, 0.0]]), "observation.environment_state": torch.zeros(1, 2)}
+    obs = {
+        "observation.state": torch.tensor([[0.0, float("nan"), 0.0, 0.0]]),
+        "observation.environment_state": torch.zeros(1, 2),
+    }
     with pytest.raises(ValueError, match="observation.state.*NaN or inf"):
         policy.select_action(obs)
 
@@ -179,7 +190,9 @@ def test_same_seed_gives_identical_weights_and_actions():
         torch.manual_seed(0)
         p = _train(DdpmHeadPolicy(make_config(condition_dropout_prob=0.1)), steps=5)
         torch.manual_seed(1)
-        return torch.nn.utils.parameters_to_vector(p.parameters()), p.predict_action_chunk(make_batch(p.config, batch_size=2))
+        return torch.nn.utils.parameters_to_vector(p.parameters()), p.predict_action_chunk(
+            make_batch(p.config, batch_size=2)
+        )
 
     (w1, a1), (w2, a2) = run(), run()
     assert torch.equal(w1, w2) and torch.equal(a1, a2)

@@ -90,7 +90,9 @@ def test_a_bfloat16_policy_trains_a_step_and_samples_finite_actions_from_float32
     chunk = policy.predict_action_chunk({k: v for k, v in batch.items() if k.startswith("observation")})
     assert chunk.shape == (4, cfg.n_action_steps, 2) and chunk.dtype == torch.bfloat16
     assert bool(torch.isfinite(chunk).all())
-    action = policy.select_action({"observation.state": torch.zeros(1, 4), "observation.environment_state": torch.zeros(1, 2)})
+    action = policy.select_action(
+        {"observation.state": torch.zeros(1, 4), "observation.environment_state": torch.zeros(1, 2)}
+    )
     assert action.shape == (1, 2) and bool(torch.isfinite(action).all())
 
 
@@ -117,8 +119,11 @@ def test_predict_action_chunk_uses_the_history_in_the_batch_not_the_queues():
 def test_predict_action_chunk_without_the_time_axis_is_refused_with_the_shape_expected_unless_one_step():
     cfg = make_config(n_obs_steps=2)
     policy = DdpmHeadPolicy(cfg).eval()
-    with pytest.raises(ValueError, match=r"^predict_action_chunk: 'observation.state' has shape \(3, 4\), but "
-                                         r"n_obs_steps=2 needs \(B, 2, 4\): the last 2 observations, oldest first;"):
+    with pytest.raises(
+        ValueError,
+        match=r"^predict_action_chunk: 'observation.state' has shape \(3, 4\), but "
+        r"n_obs_steps=2 needs \(B, 2, 4\): the last 2 observations, oldest first;",
+    ):
         policy.predict_action_chunk({k: v[:, -1] for k, v in _obs(cfg, batch_size=3).items()})
     with pytest.raises(ValueError, match=r"has shape \(3, 3, 4\), but n_obs_steps=2 needs \(B, 2, 4\)"):
         policy.predict_action_chunk({k: torch.cat([v, v[:, :1]], dim=1) for k, v in _obs(cfg, batch_size=3).items()})

@@ -60,7 +60,9 @@ def test_wrong_action_dimension_names_the_feature(checkpoint, tmp_path):
 
 
 def test_wrong_state_dimension_names_the_feature(checkpoint, tmp_path):
-    with pytest.raises(ValueError, match=r"'observation.state' is \(3,\) in the dataset but the policy was built for \(4,\)"):
+    with pytest.raises(
+        ValueError, match=r"'observation.state' is \(3,\) in the dataset but the policy was built for \(4,\)"
+    ):
         finetune(checkpoint, toy_meta(tmp_path, state_dim=3))
 
 
@@ -71,11 +73,17 @@ def test_dataset_without_a_feature_the_checkpoint_needs(checkpoint, tmp_path):
 
 def test_images_of_another_size(tmp_path):
     img = lambda h, w: {"dtype": "image", "shape": (h, w, 3), "names": ["height", "width", "channels"]}  # noqa: E731
-    meta = SimpleNamespace(repo_id="x", features={"observation.image": img(48, 48), "action": {"dtype": "float32", "shape": (2,), "names": None}})
+    meta = SimpleNamespace(
+        repo_id="x",
+        features={"observation.image": img(48, 48), "action": {"dtype": "float32", "shape": (2,), "names": None}},
+    )
     from lerobot.configs.types import FeatureType, PolicyFeature
 
     cfg = make_config(input_features={"observation.image": PolicyFeature(FeatureType.VISUAL, (3, 32, 32))})
-    with pytest.raises(ValueError, match=r"'observation.image' is \(3, 48, 48\) in the dataset but .* \(3, 32, 32\); set --policy.resize_shape"):
+    with pytest.raises(
+        ValueError,
+        match=r"'observation.image' is \(3, 48, 48\) in the dataset but .* \(3, 32, 32\); set --policy.resize_shape",
+    ):
         DdpmHeadPolicy(cfg, dataset_meta=meta)
 
 
@@ -117,7 +125,12 @@ def test_degenerate_stats_warn_and_lerobot_blows_small_deviations_up(caplog):
     warnings = [r.getMessage() for r in caplog.records]
     assert len(warnings) == 1 and "'observation.state' is constant in the dataset at dims [2]" in warnings[0]
     pre, post = make_ddpm_head_pre_post_processors(cfg, stats)
-    x = pre({"observation.state": torch.tensor([0.0, 0.0, 0.5 + 1e-3, 0.0]), "observation.environment_state": torch.zeros(2)})
+    x = pre(
+        {
+            "observation.state": torch.tensor([0.0, 0.0, 0.5 + 1e-3, 0.0]),
+            "observation.environment_state": torch.zeros(2),
+        }
+    )
     assert x["observation.state"][0, 2] > 1e4  # LeRobot's eps=1e-8: a 1e-3 deviation becomes ~2e5
     assert post(torch.tensor([[0.3, -1.0]]))[0, 1] == 0.0  # the constant action comes back exactly
 
@@ -134,7 +147,9 @@ def test_weights_that_do_not_match_config(checkpoint, tmp_path):
     shutil.copytree(checkpoint, tmp_path / "c")
     cfg = make_config(mlp_hidden_dim=32)  # another network size than the weights
     cfg._save_pretrained(tmp_path / "c")
-    with pytest.raises(ValueError, match=r"does not fit this config: '.*fc1.bias' is \(64,\) in the checkpoint but \(32,\) here"):
+    with pytest.raises(
+        ValueError, match=r"does not fit this config: '.*fc1.bias' is \(64,\) in the checkpoint but \(32,\) here"
+    ):
         DdpmHeadPolicy.from_pretrained(tmp_path / "c")
 
 
@@ -152,7 +167,9 @@ def test_checkpoint_without_processors(checkpoint, tmp_path, caplog):
         f.unlink()
     with caplog.at_level(logging.WARNING, logger="lerobot_ddpm_head.validation"):
         policy = DdpmHeadPolicy.from_pretrained(tmp_path / "c")
-    assert any("lacks ['policy_preprocessor.json', 'policy_postprocessor.json']" in r.getMessage() for r in caplog.records)
+    assert any(
+        "lacks ['policy_preprocessor.json', 'policy_postprocessor.json']" in r.getMessage() for r in caplog.records
+    )
     from lerobot.processor.pipeline import ProcessorMigrationError
 
     with pytest.raises(ProcessorMigrationError, match="policy_preprocessor.json' not found"):  # LeRobot's own error
@@ -185,9 +202,12 @@ def evaluate(checkpoint, meta, *overrides):
 
 def test_guidance_condition_other_than_trained_is_refused_at_loading(guided_checkpoint, tmp_path):
     meta = toy_meta(tmp_path)
-    with pytest.raises(ValueError, match=r"^checkpoint .* was trained with `guidance_condition`='observation' but the "
-                                         r"config asks for 'goal'; guidance_condition is fixed at training time: drop "
-                                         r"the override \(or pass --policy.guidance_condition=observation\)") as e:
+    with pytest.raises(
+        ValueError,
+        match=r"^checkpoint .* was trained with `guidance_condition`='observation' but the "
+        r"config asks for 'goal'; guidance_condition is fixed at training time: drop "
+        r"the override \(or pass --policy.guidance_condition=observation\)",
+    ) as e:
         evaluate(guided_checkpoint, meta, "--guidance_condition=goal", "--guidance_scale=2")
     assert "\n" not in str(e.value)
     policy = evaluate(guided_checkpoint, meta, "--guidance_scale=2", "--num_inference_steps=4")  # sampler fields: fine
@@ -196,13 +216,20 @@ def test_guidance_condition_other_than_trained_is_refused_at_loading(guided_chec
 
 def test_guidance_on_a_checkpoint_trained_without_dropout_is_refused_at_loading(checkpoint, tmp_path):
     # the config alone accepts it when the dropout probability is overridden too; ∅ was never trained
-    with pytest.raises(ValueError, match=r"trained with `condition_dropout_prob`=0, so it has no unconditional model "
-                                         r"and `guidance_scale`=3.0 cannot work; use --policy.guidance_scale=1"):
+    with pytest.raises(
+        ValueError,
+        match=r"trained with `condition_dropout_prob`=0, so it has no unconditional model "
+        r"and `guidance_scale`=3.0 cannot work; use --policy.guidance_scale=1",
+    ):
         evaluate(checkpoint, toy_meta(tmp_path), "--guidance_scale=3", "--condition_dropout_prob=0.1")
 
 
-@pytest.mark.parametrize("override", ["--prediction_type=epsilon", "--beta_schedule=linear", "--num_train_timesteps=50"])
+@pytest.mark.parametrize(
+    "override", ["--prediction_type=epsilon", "--beta_schedule=linear", "--num_train_timesteps=50"]
+)
 def test_schedule_and_target_other_than_trained_are_refused_at_loading(checkpoint, tmp_path, override):
     field, value = override[2:].split("=")
-    with pytest.raises(ValueError, match=rf"trained with `{field}`=.* but the config asks for '?{value}'?; {field} is fixed"):
+    with pytest.raises(
+        ValueError, match=rf"trained with `{field}`=.* but the config asks for '?{value}'?; {field} is fixed"
+    ):
         evaluate(checkpoint, toy_meta(tmp_path), override)

@@ -34,7 +34,10 @@ def run(cmd, timeout=300):
 
 BAD_CLI_FIELDS = [
     ("--policy.horizon=0", "`horizon`=0 must be a positive integer."),
-    ("--policy.noise_scheduler_type=ddim", "`noise_scheduler_type`='ddim' is not supported; use one of ['DDPM', 'DDIM']"),
+    (
+        "--policy.noise_scheduler_type=ddim",
+        "`noise_scheduler_type`='ddim' is not supported; use one of ['DDPM', 'DDIM']",
+    ),
     ("--policy.guidance_scale=3", "`guidance_scale`=3.0 needs an unconditional model"),
 ]
 
@@ -109,5 +112,5 @@ def test_ddp_on_cpu_with_two_processes(toy_dataset, tmp_path):
     t = tensors(out_dir)
     assert int(t["ema_step"]) == 4  # one EMA update per optimiser step (not one per rank)
     # ema_decay=0: the EMA must equal the weights after the last all-reduced step, i.e. it tracked the same model.
-    online = {k[len("model."):]: v for k, v in t.items() if k.startswith("model.")}
+    online = {k[len("model.") :]: v for k, v in t.items() if k.startswith("model.")}
     assert online and all((t["ema_model." + k] == v).all() for k, v in online.items())
