@@ -21,8 +21,14 @@ the one the clamped x̂_0 implies, ε̂ = (x_i - sqrt(ᾱ) x̂_0) / sqrt(1 - ᾱ
 that (x̂_0, ε̂) still explain x_i = sqrt(ᾱ) x̂_0 + sqrt(1 - ᾱ) ε̂ and the step stays on the DDIM path of
 that x̂_0. diffusers instead keeps the model's ε̂, which for x_0-prediction is ε̂ = (x_i - sqrt(ᾱ) x̂_0^raw)
 / sqrt(1 - ᾱ) from the unclamped x̂_0: where the clamp bites, it steps towards the clamped x̂_0 with the
-noise direction of the unclamped one. Where no entry is clamped the two are the same step. DDPM's step
-uses x̂_0 and x_i only, so the choice does not arise there.
+noise direction of the unclamped one (diffusers' ``use_clipped_model_output=True`` is our choice). Where
+no entry is clamped the two are the same step. DDPM's step uses x̂_0 and x_i only, so the choice does not
+arise there. Measured on the ring-maze checkpoint (x_0-prediction, cosine, 100 steps, trailing): about a
+quarter of the x̂_0 entries are clamped at every step, yet the chunks differ by 0.0014 on average (max
+0.026, normalised units) at DDIM-10 and not at all at DDIM-2 or DDIM-1 (there ε̂'s weight is 0 at the last
+step and sqrt(ᾱ) ≈ 0 at the first), and both variants reach 100 % success over 50 episodes at DDIM-10 and
+DDIM-2. So the consistent step costs nothing there. The variants differ most with ε-prediction, where
+x̂_0 = (x_i - sqrt(1 - ᾱ) ε̂) / sqrt(ᾱ) explodes near ᾱ ≈ 0 and the clamp bites hardest (not measured).
 """
 
 from __future__ import annotations
