@@ -82,8 +82,13 @@ def _worker(module: str, spec: dict, log: Path) -> None:
     spec_path.write_text(json.dumps(spec, indent=2))
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     with open(log, "w") as f:
-        rc = subprocess.run([sys.executable, "-m", module, str(spec_path)], cwd=ROOT / "scripts", env=env,
-                            stdout=f, stderr=subprocess.STDOUT).returncode  # fmt: skip
+        rc = subprocess.run(
+            [sys.executable, "-m", module, str(spec_path)],
+            cwd=ROOT / "scripts",
+            env=env,
+            stdout=f,
+            stderr=subprocess.STDOUT,
+        ).returncode
     if rc != 0:
         raise RuntimeError(f"{module} failed (exit {rc}); see {log}")
 
@@ -98,8 +103,12 @@ def train(run: Run) -> None:
 
         shutil.rmtree(run.dir)
     run.dir.parent.mkdir(parents=True, exist_ok=True)
-    spec = {"config_path": str(task_config(run.task)), "flags": [*flags(peer, run.task, run.steps, run.seed), *extra],
-            "output_dir": str(run.dir), "cache_dir": str(WORK / "cache")}  # fmt: skip
+    spec = {
+        "config_path": str(task_config(run.task)),
+        "flags": [*flags(peer, run.task, run.steps, run.seed), *extra],
+        "output_dir": str(run.dir),
+        "cache_dir": str(WORK / "cache"),
+    }
     t0 = time.perf_counter()
     _worker("benchmarking.train", spec, run.dir.parent / f"{run.dir.name}.train.log")
     print(f"trained {run} in {time.perf_counter() - t0:.0f} s", flush=True)
@@ -108,8 +117,13 @@ def train(run: Run) -> None:
 def evaluate(run: Run, episodes: int, overrides: dict | None = None, name: str = "eval") -> dict:
     out = run.dir / f"{name}.json"
     if not out.is_file():
-        spec = {"checkpoint": str(run.checkpoint), "task": run.task, "episodes": episodes, "out": str(out),
-                "overrides": overrides or {}}  # fmt: skip
+        spec = {
+            "checkpoint": str(run.checkpoint),
+            "task": run.task,
+            "episodes": episodes,
+            "out": str(out),
+            "overrides": overrides or {},
+        }
         _worker("benchmarking.evaluate", spec, run.dir / f"{name}.log")
     result = json.loads(out.read_text())
     print(f"evaluated {run} {name}: {result['success']:.0%}", flush=True)
@@ -119,7 +133,9 @@ def evaluate(run: Run, episodes: int, overrides: dict | None = None, name: str =
 def axis_runs(run: Run, episodes: int, sampler: bool, guidance: bool) -> None:
     if sampler and run.policy == "ddpm_head":
         for kind, steps in SAMPLER_AXIS:
-            evaluate(run, episodes, {"noise_scheduler_type": kind, "num_inference_steps": steps}, f"eval-{kind}-{steps}")
+            evaluate(
+                run, episodes, {"noise_scheduler_type": kind, "num_inference_steps": steps}, f"eval-{kind}-{steps}"
+            )
     if guidance and run.policy == GUIDED:
         for scale in GUIDANCE_AXIS:
             evaluate(run, episodes, {"guidance_scale": scale}, f"eval-guidance-{scale}")
@@ -130,11 +146,21 @@ def main(argv=None) -> int:
     p.add_argument("--tasks", nargs="+", default=TASKS, choices=TASKS)
     p.add_argument("--policies", nargs="+", default=list(PEERS), choices=list(PEERS))
     p.add_argument("--seeds", nargs="+", type=int, default=[1000, 1001, 1002])
-    p.add_argument("--steps", default="config", help="training steps for every policy: a number, or config (each task config's, the default)")
+    p.add_argument(
+        "--steps",
+        default="config",
+        help="training steps for every policy: a number, or config (each task config's, the default)",
+    )
     p.add_argument("--episodes", type=int, default=50)
     p.add_argument("--jobs", type=int, default=2, help="runs at once (one core each)")
-    p.add_argument("--sampler-axis", action="store_true", help="also evaluate ddpm_head (first seed) with DDPM-100 and DDIM-50..1")
-    p.add_argument("--guidance-axis", action="store_true", help=f"also train {GUIDED} (condition dropout 0.1) and sweep guidance_scale")
+    p.add_argument(
+        "--sampler-axis", action="store_true", help="also evaluate ddpm_head (first seed) with DDPM-100 and DDIM-50..1"
+    )
+    p.add_argument(
+        "--guidance-axis",
+        action="store_true",
+        help=f"also train {GUIDED} (condition dropout 0.1) and sweep guidance_scale",
+    )
     p.add_argument("--chunks", type=int, default=100, help="chunks sampled from one start for the ring picture")
     p.add_argument("--report-only", action="store_true")
     p.add_argument("--no-report", action="store_true", help="only train and evaluate (e.g. to queue several parts)")
@@ -147,7 +173,9 @@ def main(argv=None) -> int:
         runs = []
         for seed in args.seeds:  # seed-major: an interrupted benchmark has every policy at the first seed
             for task in args.tasks:
-                steps = json.loads(task_config(task).read_text())["steps"] if args.steps == "config" else int(args.steps)
+                steps = (
+                    json.loads(task_config(task).read_text())["steps"] if args.steps == "config" else int(args.steps)
+                )
                 runs += [Run(task, policy, steps, seed) for policy in args.policies]
                 if args.guidance_axis:
                     runs.append(Run(task, GUIDED, steps, seed))
@@ -168,8 +196,13 @@ def main(argv=None) -> int:
         return 0
     from benchmarking.report import report
 
-    report(WORK, args.out, args.chunks, command="python scripts/benchmark.py " + " ".join(sys.argv[1:] if argv is None else argv),
-           machine={"processor": platform.processor() or platform.machine(), "cpus": os.cpu_count()})  # fmt: skip
+    report(
+        WORK,
+        args.out,
+        args.chunks,
+        command="python scripts/benchmark.py " + " ".join(sys.argv[1:] if argv is None else argv),
+        machine={"processor": platform.processor() or platform.machine(), "cpus": os.cpu_count()},
+    )
     return 0
 
 

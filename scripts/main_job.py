@@ -148,7 +148,9 @@ def training_curve(log_text: str, log_freq: int) -> tuple[list[int], list[float]
     points = [(_human_steps(m.group(1)), float(m.group(2))) for m in STEP_LINE.finditer(log_text)]
     labels = [p[0] for p in points]
     exact = [k * log_freq for k in range(1, len(points) + 1)]
-    agrees = all(abs(e - lab) <= max(0.5, 0.5 * 10 ** (3 * int(e >= 1000))) for e, lab in zip(exact, labels, strict=True))
+    agrees = all(
+        abs(e - lab) <= max(0.5, 0.5 * 10 ** (3 * int(e >= 1000))) for e, lab in zip(exact, labels, strict=True)
+    )
     steps = exact if agrees else [int(lab) for lab in labels]
     return steps, [p[1] for p in points]
 
@@ -176,14 +178,25 @@ def plot_curve(log_text: str, log_freq: int, prediction_type: str, png: Path) ->
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(png, dpi=120)
-    (png.with_suffix(".json")).write_text(json.dumps({"step": steps, "loss": losses, "prediction_type": prediction_type}))
+    (png.with_suffix(".json")).write_text(
+        json.dumps({"step": steps, "loss": losses, "prediction_type": prediction_type})
+    )
     return png
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--task", default=DEFAULT_TASK, choices=TASKS, help=f"a config in configs/ (default: {DEFAULT_TASK}, the two-route ring maze)")
-    p.add_argument("--episodes", type=int, help=f"demonstrations to record (default: what the task's config was tuned with, {DEFAULT_DEMOS} or {DEMOS})")
+    p.add_argument(
+        "--task",
+        default=DEFAULT_TASK,
+        choices=TASKS,
+        help=f"a config in configs/ (default: {DEFAULT_TASK}, the two-route ring maze)",
+    )
+    p.add_argument(
+        "--episodes",
+        type=int,
+        help=f"demonstrations to record (default: what the task's config was tuned with, {DEFAULT_DEMOS} or {DEMOS})",
+    )
     p.add_argument("--steps", type=int, help="training steps (default: the config's)")
     p.add_argument("--eval-episodes", type=int, default=50, help="evaluation episodes (default 50)")
     p.add_argument("--data-root", type=Path, default=ROOT / "data", help="where datasets live (default ./data)")
@@ -218,7 +231,12 @@ def main(argv: list[str] | None = None) -> int:
     banner(f"2/3 train ddpm_head with lerobot-train ({config.relative_to(ROOT)})")
     t0 = time.perf_counter()
     train_dir = run_dir / "train"
-    train_cmd = [str(BIN / "lerobot-train"), f"--config_path={config}", f"--dataset.root={data}", f"--output_dir={train_dir}"]
+    train_cmd = [
+        str(BIN / "lerobot-train"),
+        f"--config_path={config}",
+        f"--dataset.root={data}",
+        f"--output_dir={train_dir}",
+    ]
     if args.steps:
         train_cmd += [f"--steps={args.steps}", f"--save_freq={args.steps}"]
     train_log = run(train_cmd, log=run_dir / "train.log")
@@ -246,7 +264,8 @@ def main(argv: list[str] | None = None) -> int:
         "eval_info": str(eval_dir / "eval_info.json"),
         "video": videos[0] if videos else None,
         "training_curve": str(curve) if curve else None,
-        "minutes": {k: round(v / 60, 2) for k, v in timings.items()} | {"total": round((time.perf_counter() - t_start) / 60, 2)},
+        "minutes": {k: round(v / 60, 2) for k, v in timings.items()}
+        | {"total": round((time.perf_counter() - t_start) / 60, 2)},
     }
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     banner(f"ddpm_head on {env_task}: {overall['pc_success']:.1f}% success over {overall['n_episodes']} episodes")
@@ -255,8 +274,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  training curve   {summary['training_curve']}  (log: {run_dir / 'train.log'})")
     print(f"  summary          {run_dir / 'summary.json'}")
     print(f"  minutes          {summary['minutes']}")
-    print("\nPublish it:     ddpm-head-push " + f"{ckpt} --repo-id <you>/ddpm_head_{repo_id.split('/')[-1]} --eval-info {eval_dir}")
-    print(f"Evaluate again: lerobot-eval --policy.path={ckpt} --env.type={env_type} --env.task={env_task} --eval.n_episodes=50")
+    print(
+        "\nPublish it:     ddpm-head-push "
+        + f"{ckpt} --repo-id <you>/ddpm_head_{repo_id.split('/')[-1]} --eval-info {eval_dir}"
+    )
+    print(
+        f"Evaluate again: lerobot-eval --policy.path={ckpt} --env.type={env_type} --env.task={env_task} --eval.n_episodes=50"
+    )
     return 0
 
 

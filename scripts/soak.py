@@ -41,10 +41,12 @@ def make_policy(checkpoint: str | None):
         return DdpmHeadPolicy.from_pretrained(checkpoint).eval()
     cfg = DdpmHeadConfig(
         device="cpu",
-        input_features={"observation.state": PolicyFeature(FeatureType.STATE, (4,)),
-                        "observation.environment_state": PolicyFeature(FeatureType.ENV, (2,))},
+        input_features={
+            "observation.state": PolicyFeature(FeatureType.STATE, (4,)),
+            "observation.environment_state": PolicyFeature(FeatureType.ENV, (2,)),
+        },
         output_features={"action": PolicyFeature(FeatureType.ACTION, (2,))},
-    )  # fmt: skip
+    )
     return DdpmHeadPolicy(cfg).eval()
 
 
@@ -72,8 +74,10 @@ def main() -> None:
         if i % 100 == 0:
             rss.append((i, rss_mib()))
     part1_s = time.perf_counter() - t0
-    print(f"{args.calls} select_action calls in {part1_s:.1f} s ({args.calls / part1_s:.0f}/s); "
-          f"RSS {rss[0][1]:.1f} -> {rss[1][1]:.1f} (after 100) -> {rss[-1][1]:.1f} MiB (after {args.calls})")  # fmt: skip
+    print(
+        f"{args.calls} select_action calls in {part1_s:.1f} s ({args.calls / part1_s:.0f}/s); "
+        f"RSS {rss[0][1]:.1f} -> {rss[1][1]:.1f} (after 100) -> {rss[-1][1]:.1f} MiB (after {args.calls})"
+    )
 
     windows, calls, t_start = [], 0, time.perf_counter()
     w_start, w_calls = t_start, 0
@@ -89,15 +93,23 @@ def main() -> None:
             w_start, w_calls = now, 0
     rss_end = rss_mib()
     if windows:
-        print(f"{args.minutes} min loop: {calls} calls; calls/s per 10-s window first {windows[0]:.0f}, last "
-              f"{windows[-1]:.0f}, min {min(windows):.0f}, max {max(windows):.0f}; RSS at end {rss_end:.1f} MiB")  # fmt: skip
+        print(
+            f"{args.minutes} min loop: {calls} calls; calls/s per 10-s window first {windows[0]:.0f}, last "
+            f"{windows[-1]:.0f}, min {min(windows):.0f}, max {max(windows):.0f}; RSS at end {rss_end:.1f} MiB"
+        )
     result = {
         "command": " ".join([Path(sys.executable).name, *sys.argv]),
-        "torch_threads": args.threads, "cpu_count": os.cpu_count(),
-        "checkpoint": args.checkpoint, "calls": args.calls, "part1_seconds": part1_s,
-        "rss_mib_by_call": rss, "minutes": args.minutes, "loop_calls": calls,
-        "loop_rate_per_10s_window": windows, "rss_mib_end": rss_end,
-    }  # fmt: skip
+        "torch_threads": args.threads,
+        "cpu_count": os.cpu_count(),
+        "checkpoint": args.checkpoint,
+        "calls": args.calls,
+        "part1_seconds": part1_s,
+        "rss_mib_by_call": rss,
+        "minutes": args.minutes,
+        "loop_calls": calls,
+        "loop_rate_per_10s_window": windows,
+        "rss_mib_end": rss_end,
+    }
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=1))
     print(f"saved {args.out}")

@@ -19,5 +19,3 @@ def toy_dataset(tmp_path_factory):
 
     write_toy_dataset(root)
     return "local/toy", root
-
-

@@ -30,8 +30,10 @@ def write_toy_dataset(
     }
     if env_dim:
         features["observation.environment_state"] = {
-            "dtype": "float32", "shape": (env_dim,), "names": [f"g{i}" for i in range(env_dim)],
-        }  # fmt: skip
+            "dtype": "float32",
+            "shape": (env_dim,),
+            "names": [f"g{i}" for i in range(env_dim)],
+        }
     ds = LeRobotDataset.create(repo_id=repo_id, fps=10, features=features, root=root, use_videos=False)
     rng = np.random.default_rng(seed)
     for _ in range(n_episodes):

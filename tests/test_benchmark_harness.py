@@ -22,15 +22,22 @@ from benchmarking.train import materialise, parse_train_config, train  # noqa: E
 
 
 def _config(tmp_path: Path, root: Path) -> Path:
-    cfg = {"dataset": {"repo_id": "local/toy", "root": str(root)}, "policy": {"type": "ddpm_head", "device": "cpu",
-           "push_to_hub": False}, "batch_size": 8, "num_workers": 0, "seed": 3,
-           "wandb": {"enable": False}}  # fmt: skip
+    cfg = {
+        "dataset": {"repo_id": "local/toy", "root": str(root)},
+        "policy": {"type": "ddpm_head", "device": "cpu", "push_to_hub": False},
+        "batch_size": 8,
+        "num_workers": 0,
+        "seed": 3,
+        "wandb": {"enable": False},
+    }
     path = tmp_path / "toy.json"
     path.write_text(json.dumps(cfg))
     return path
 
 
-@pytest.mark.parametrize("policy_flags", [[], ["--policy.type=act", "--policy.chunk_size=8", "--policy.n_action_steps=8"]])
+@pytest.mark.parametrize(
+    "policy_flags", [[], ["--policy.type=act", "--policy.chunk_size=8", "--policy.n_action_steps=8"]]
+)
 def test_cached_samples_are_exactly_what_the_dataset_yields(toy_dataset, tmp_path, policy_flags):
     from lerobot.datasets.factory import make_dataset
 
@@ -52,8 +59,14 @@ def test_cached_samples_are_exactly_what_the_dataset_yields(toy_dataset, tmp_pat
 def test_the_benchmark_trainer_leaves_a_lerobot_train_checkpoint(toy_dataset, tmp_path):
     _, root = toy_dataset
     out = tmp_path / "run"
-    info = train({"config_path": str(_config(tmp_path, root)), "flags": ["--steps=4", "--save_freq=4", "--policy.mlp_hidden_dim=64"],
-                  "output_dir": str(out), "cache_dir": str(tmp_path / "cache")})  # fmt: skip
+    info = train(
+        {
+            "config_path": str(_config(tmp_path, root)),
+            "flags": ["--steps=4", "--save_freq=4", "--policy.mlp_hidden_dim=64"],
+            "output_dir": str(out),
+            "cache_dir": str(tmp_path / "cache"),
+        }
+    )
     ckpt = out / "checkpoints" / "last" / "pretrained_model"
     for name in ("config.json", "model.safetensors", "train_config.json", "policy_preprocessor.json"):
         assert (ckpt / name).is_file(), name
@@ -66,17 +79,24 @@ def test_the_benchmark_trainer_leaves_a_lerobot_train_checkpoint(toy_dataset, tm
 
 def test_ring_routes_reads_the_side_of_the_pillar():
     # three episodes: passes at x = -1 (left), at x = +1 (right), never reaches the pillar's row (|y| >= 0.5)
-    xs = [torch.tensor([[-1.0, y, 0, 0] for y in (-2, -0.3, 0.2, 2)]),
-          torch.tensor([[1.0, y, 0, 0] for y in (-2, 0.0, 2)]),
-          torch.tensor([[0.0, y, 0, 0] for y in (-2, -1)])]  # fmt: skip
-    episodes = {"observation.state": torch.cat(xs), "episode_index": torch.cat([torch.full((len(x),), i) for i, x in enumerate(xs)])}
+    xs = [
+        torch.tensor([[-1.0, y, 0, 0] for y in (-2, -0.3, 0.2, 2)]),
+        torch.tensor([[1.0, y, 0, 0] for y in (-2, 0.0, 2)]),
+        torch.tensor([[0.0, y, 0, 0] for y in (-2, -1)]),
+    ]
+    episodes = {
+        "observation.state": torch.cat(xs),
+        "episode_index": torch.cat([torch.full((len(x),), i) for i, x in enumerate(xs)]),
+    }
     assert ring_routes(episodes, 3) == ["left", "right", "none"]
 
 
 def test_every_peer_parses_on_every_benchmark_task(tmp_path):
     for task in peers.TASKS:
         for name in peers.PEERS:
-            cfg = parse_train_config(peers.task_config(task), [*peers.flags(name, task, 10, 1), f"--output_dir={tmp_path / name}"])
+            cfg = parse_train_config(
+                peers.task_config(task), [*peers.flags(name, task, 10, 1), f"--output_dir={tmp_path / name}"]
+            )
             assert cfg.steps == 10 and cfg.seed == 1
             assert cfg.policy.type == ("ddpm_head" if name.startswith("ddpm_head") else name.split("_")[0])
             # every peer executes as many actions per chunk as the task's ready config
@@ -92,14 +112,31 @@ def test_two_harness_evaluations_of_one_checkpoint_give_the_same_episodes(tmp_pa
 
     root = tmp_path / "ring"
     record_dataset("PointMaze_Ring-v3", n_episodes=2, root=root, repo_id="local/ring", progress=False)
-    cfg = {"dataset": {"repo_id": "local/ring", "root": str(root)}, "policy": {"type": "ddpm_head", "device": "cpu",
-           "push_to_hub": False, "mlp_hidden_dim": 32}, "batch_size": 8, "num_workers": 0, "seed": 1,
-           "wandb": {"enable": False}}  # fmt: skip
+    cfg = {
+        "dataset": {"repo_id": "local/ring", "root": str(root)},
+        "policy": {"type": "ddpm_head", "device": "cpu", "push_to_hub": False, "mlp_hidden_dim": 32},
+        "batch_size": 8,
+        "num_workers": 0,
+        "seed": 1,
+        "wandb": {"enable": False},
+    }
     (tmp_path / "ring.json").write_text(json.dumps(cfg))
-    train({"config_path": str(tmp_path / "ring.json"), "flags": ["--steps=2", "--save_freq=2"],
-           "output_dir": str(tmp_path / "run"), "cache_dir": str(tmp_path / "cache")})  # fmt: skip
-    spec = {"checkpoint": str(tmp_path / "run" / "checkpoints" / "last" / "pretrained_model"), "task": "PointMaze_Ring-v3",
-            "episodes": 2, "batch_size": 2, "episode_length": 20, "return_episode_data": True}  # fmt: skip
+    train(
+        {
+            "config_path": str(tmp_path / "ring.json"),
+            "flags": ["--steps=2", "--save_freq=2"],
+            "output_dir": str(tmp_path / "run"),
+            "cache_dir": str(tmp_path / "cache"),
+        }
+    )
+    spec = {
+        "checkpoint": str(tmp_path / "run" / "checkpoints" / "last" / "pretrained_model"),
+        "task": "PointMaze_Ring-v3",
+        "episodes": 2,
+        "batch_size": 2,
+        "episode_length": 20,
+        "return_episode_data": True,
+    }
 
     calls = iter(range(100))
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -25,11 +24,20 @@ def test_lerobot_train_finishes_and_the_checkpoint_loads(toy_dataset, tmp_path, 
     repo_id, root = toy_dataset
     extra = ["--policy.discover_packages_path=lerobot_ddpm_head"] if discovery != "auto" else []
     lerobot_train(
-        "--policy.type=ddpm_head", f"--dataset.repo_id={repo_id}", f"--dataset.root={root}",
-        "--steps=6", "--batch_size=8", "--save_freq=6", "--log_freq=3", "--num_workers=0",
-        "--policy.device=cpu", "--policy.push_to_hub=false", "--policy.mlp_hidden_dim=64",
-        f"--output_dir={tmp_path / 'out'}", *extra,
-    )  # fmt: skip
+        "--policy.type=ddpm_head",
+        f"--dataset.repo_id={repo_id}",
+        f"--dataset.root={root}",
+        "--steps=6",
+        "--batch_size=8",
+        "--save_freq=6",
+        "--log_freq=3",
+        "--num_workers=0",
+        "--policy.device=cpu",
+        "--policy.push_to_hub=false",
+        "--policy.mlp_hidden_dim=64",
+        f"--output_dir={tmp_path / 'out'}",
+        *extra,
+    )
     ckpt = tmp_path / "out" / "checkpoints" / "last" / "pretrained_model"
     config = json.loads((ckpt / "config.json").read_text())
     assert config["type"] == "ddpm_head" and config["mlp_hidden_dim"] == 64
@@ -43,6 +51,11 @@ def test_lerobot_train_finishes_and_the_checkpoint_loads(toy_dataset, tmp_path, 
     policy = DdpmHeadPolicy.from_pretrained(ckpt)
     assert int(policy.ema_step) == 6  # LeRobot's trainer called our update() after every optimiser step
     pre, post = make_pre_post_processors(policy.config, pretrained_path=str(ckpt))
-    obs = pre({"observation.state": torch.tensor([0.1, 0.2, 0.0, 0.0]), "observation.environment_state": torch.tensor([0.5, -0.5])})
+    obs = pre(
+        {
+            "observation.state": torch.tensor([0.1, 0.2, 0.0, 0.0]),
+            "observation.environment_state": torch.tensor([0.5, -0.5]),
+        }
+    )
     action = post(policy.select_action(obs))
     assert action.shape == (1, 2) and bool(torch.isfinite(action).all())

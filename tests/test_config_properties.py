@@ -135,7 +135,7 @@ ARBITRARY = {
     "guidance_scale": floats,
     "ema_decay": floats,
     "down_dims": st.lists(st.integers(-8, 64), max_size=3).map(tuple),
-    # n_groups <= 0 is left out here: see the xfail below
+    # n_groups <= 0 is left out here: see the test below
     "n_groups": st.integers(1, 16),
     "resize_shape": shapes,
     "crop_shape": shapes,
@@ -168,10 +168,6 @@ def test_every_refused_config_is_refused_with_a_one_line_value_error_naming_the_
         _assert_refused_well(e)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="configuration_ddpm_head.py never checks n_groups >= 1: 0 divides by zero (ZeroDivisionError), -8 is accepted",
-)
 @pytest.mark.parametrize("n_groups", [0, -8])
 def test_a_non_positive_n_groups_is_refused_with_a_value_error_naming_it(n_groups):
     with pytest.raises(Exception) as info:

@@ -41,12 +41,27 @@ def test_record_train_eval_reload(tmp_path):
     sh(str(BIN / "ddpm-head-record"), "--task", "PointMaze_Ring-v3", "--episodes", "4", "--root", str(data),
        "--repo-id", "local/ring", "--no-progress")  # fmt: skip
 
-    log = "".join(sh(
-        str(BIN / "lerobot-train"), "--policy.type=ddpm_head", "--dataset.repo_id=local/ring", f"--dataset.root={data}",
-        "--env.type=pointmaze", "--env.task=PointMaze_Ring-v3", "--env_eval_freq=8", "--eval.n_episodes=1",
-        "--eval.batch_size=1", "--steps=8", "--batch_size=8", "--save_freq=8", "--num_workers=0",
-        "--policy.device=cpu", "--policy.push_to_hub=false", "--policy.mlp_hidden_dim=64", f"--output_dir={out}",
-    ))  # fmt: skip
+    log = "".join(
+        sh(
+            str(BIN / "lerobot-train"),
+            "--policy.type=ddpm_head",
+            "--dataset.repo_id=local/ring",
+            f"--dataset.root={data}",
+            "--env.type=pointmaze",
+            "--env.task=PointMaze_Ring-v3",
+            "--env_eval_freq=8",
+            "--eval.n_episodes=1",
+            "--eval.batch_size=1",
+            "--steps=8",
+            "--batch_size=8",
+            "--save_freq=8",
+            "--num_workers=0",
+            "--policy.device=cpu",
+            "--policy.push_to_hub=false",
+            "--policy.mlp_hidden_dim=64",
+            f"--output_dir={out}",
+        )
+    )
     assert "Eval policy at step 8" in log or "eval_s" in log, log[-3000:]
     ckpt = out / "checkpoints" / "last" / "pretrained_model"
     assert json.loads((ckpt / "train_config.json").read_text())["env"]["task"] == "PointMaze_Ring-v3"

@@ -39,9 +39,10 @@ class FakeHub:
     def upload_folder(self, repo_id, folder_path, allow_patterns=None, ignore_patterns=None, **kw):
         folder = Path(folder_path)
         files = sorted(
-            p.relative_to(folder).as_posix() for p in folder.rglob("*")
+            p.relative_to(folder).as_posix()
+            for p in folder.rglob("*")
             if p.is_file() and (allow_patterns is None or any(p.match(pat) for pat in allow_patterns))
-        )  # fmt: skip
+        )
         self.uploads.append(
             {
                 "repo_id": repo_id,
@@ -74,9 +75,11 @@ def checkpoint(tmp_path):
     cfg = make_config()
     policy = DdpmHeadPolicy(cfg)
     torch.nn.init.normal_(policy.ema_model.denoiser.out.weight, std=0.1)
-    stats = {"observation.state": {"min": -torch.ones(4), "max": torch.ones(4)},
-             "observation.environment_state": {"min": -torch.ones(2), "max": torch.ones(2)},
-             "action": {"min": -2 * torch.ones(2), "max": 2 * torch.ones(2)}}  # fmt: skip
+    stats = {
+        "observation.state": {"min": -torch.ones(4), "max": torch.ones(4)},
+        "observation.environment_state": {"min": -torch.ones(2), "max": torch.ones(2)},
+        "action": {"min": -2 * torch.ones(2), "max": 2 * torch.ones(2)},
+    }
     pre, post = make_ddpm_head_pre_post_processors(cfg, stats)
     ckpt = tmp_path / "pretrained_model"
     policy.save_pretrained(ckpt)
@@ -124,15 +127,32 @@ def test_push_uploads_the_checkpoint_with_a_card_and_loads_back_offline(checkpoi
 
     assert sorted(p.name for p in ckpt.iterdir()) == before  # the user's folder is untouched
     (upload,) = hub.uploads
-    assert upload["files"] == sorted([
-        "README.md", "config.json", "eval_info.json", "model.safetensors", "policy_postprocessor.json",
-        "policy_postprocessor_step_0_unnormalizer_processor.safetensors", "policy_preprocessor.json",
-        "policy_preprocessor_step_3_normalizer_processor.safetensors", "train_config.json",
-    ])  # fmt: skip
+    assert upload["files"] == sorted(
+        [
+            "README.md",
+            "config.json",
+            "eval_info.json",
+            "model.safetensors",
+            "policy_postprocessor.json",
+            "policy_postprocessor_step_0_unnormalizer_processor.safetensors",
+            "policy_preprocessor.json",
+            "policy_preprocessor_step_3_normalizer_processor.safetensors",
+            "train_config.json",
+        ]
+    )
     card = upload["readme"]
-    for fact in ("library_name: lerobot", "`squaredcos_cap_v2`", "`sample`", "DDIM, 10 steps", "residual MLP",
-                 "me/ring", "PointMaze_Ring-v3", "**96.0%** over 50 episodes", "value: 96.0",
-                 "lerobot-eval --policy.path=me/ddpm_head_ring --env.type=pointmaze --env.task=PointMaze_Ring-v3"):  # fmt: skip
+    for fact in (
+        "library_name: lerobot",
+        "`squaredcos_cap_v2`",
+        "`sample`",
+        "DDIM, 10 steps",
+        "residual MLP",
+        "me/ring",
+        "PointMaze_Ring-v3",
+        "**96.0%** over 50 episodes",
+        "value: 96.0",
+        "lerobot-eval --policy.path=me/ddpm_head_ring --env.type=pointmaze --env.task=PointMaze_Ring-v3",
+    ):
         assert fact in card, fact
 
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_HUB_CACHE": str(hub.cache)}

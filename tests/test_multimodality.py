@@ -18,7 +18,11 @@ def two_mode_batch(n: int, g: torch.Generator) -> dict[str, torch.Tensor]:
     """The same observation, followed by a chunk near +0.8 or near -0.8 with equal odds."""
     side = torch.where(torch.rand(n, 1, 1, generator=g) < 0.5, -1.0, 1.0)
     action = side * MODE + 0.05 * torch.randn(n, HORIZON, 1, generator=g)
-    return {"observation.state": torch.zeros(n, 1, 2), "action": action, "action_is_pad": torch.zeros(n, HORIZON, dtype=torch.bool)}
+    return {
+        "observation.state": torch.zeros(n, 1, 2),
+        "action": action,
+        "action_is_pad": torch.zeros(n, HORIZON, dtype=torch.bool),
+    }
 
 
 @pytest.fixture(scope="module")
@@ -27,8 +31,11 @@ def trained():
     cfg = make_config(
         input_features={"observation.state": PolicyFeature(FeatureType.STATE, (2,))},
         output_features={"action": PolicyFeature(FeatureType.ACTION, (1,))},
-        n_obs_steps=1, horizon=HORIZON, n_action_steps=1, ema_decay=0.99,
-    )  # fmt: skip
+        n_obs_steps=1,
+        horizon=HORIZON,
+        n_action_steps=1,
+        ema_decay=0.99,
+    )
     policy = DdpmHeadPolicy(cfg)
     g = torch.Generator().manual_seed(0)
     opt = torch.optim.AdamW(policy.get_optim_params(), lr=2e-3)

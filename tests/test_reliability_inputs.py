@@ -28,8 +28,10 @@ def checkpoint(tmp_path_factory):
     cfg = make_config()
     policy = DdpmHeadPolicy(cfg)
     policy.save_pretrained(path)
-    stats = {k: {"min": torch.full(ft.shape, -1.0), "max": torch.full(ft.shape, 1.0)}
-             for k, ft in {**cfg.input_features, **cfg.output_features}.items()}  # fmt: skip
+    stats = {
+        k: {"min": torch.full(ft.shape, -1.0), "max": torch.full(ft.shape, 1.0)}
+        for k, ft in {**cfg.input_features, **cfg.output_features}.items()
+    }
     pre, post = make_ddpm_head_pre_post_processors(cfg, stats)
     pre.save_pretrained(path)
     post.save_pretrained(path)
@@ -88,8 +90,10 @@ def test_images_of_another_size(tmp_path):
 
 
 def good_stats(cfg):
-    return {k: {"min": torch.full(ft.shape, -1.0), "max": torch.full(ft.shape, 1.0)}
-            for k, ft in {**cfg.input_features, **cfg.output_features}.items()}  # fmt: skip
+    return {
+        k: {"min": torch.full(ft.shape, -1.0), "max": torch.full(ft.shape, 1.0)}
+        for k, ft in {**cfg.input_features, **cfg.output_features}.items()
+    }
 
 
 def test_missing_stats_are_refused_where_lerobot_would_skip_normalisation():

@@ -61,10 +61,19 @@ def test_killed_run_resumes_to_the_same_weights_and_same_seed_is_deterministic(t
     steps = 12
     ref, cut = tmp_path / "ref", tmp_path / "cut"
     # the uninterrupted run, and the same command killed (SIGKILL) once its first checkpoint is complete
-    proc_ref = subprocess.Popen([str(BIN / "lerobot-train"), *train_args(*toy_dataset, ref, steps)], env=ENV,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
-    proc = subprocess.Popen([str(BIN / "lerobot-train"), *train_args(*toy_dataset, cut, steps)], env=ENV,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    proc_ref = subprocess.Popen(
+        [str(BIN / "lerobot-train"), *train_args(*toy_dataset, ref, steps)],
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    proc = subprocess.Popen(
+        [str(BIN / "lerobot-train"), *train_args(*toy_dataset, cut, steps)],
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     last = cut / "checkpoints" / "last"
     deadline = time.time() + 240
     while not last.exists() and proc.poll() is None and time.time() < deadline:
@@ -79,8 +88,13 @@ def test_killed_run_resumes_to_the_same_weights_and_same_seed_is_deterministic(t
     a, b = tensors(ref, f"{killed_at:06d}"), tensors(cut, f"{killed_at:06d}")
     assert a.keys() == b.keys() and all((a[k] == b[k]).all() for k in a)
 
-    out = run([str(BIN / "lerobot-train"), "--resume=true",
-               f"--config_path={last / 'pretrained_model' / 'train_config.json'}"])  # fmt: skip
+    out = run(
+        [
+            str(BIN / "lerobot-train"),
+            "--resume=true",
+            f"--config_path={last / 'pretrained_model' / 'train_config.json'}",
+        ]
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     assert "Resuming data order at epoch" in out.stderr
     a, b = tensors(ref), tensors(cut)
@@ -102,9 +116,15 @@ def test_ddp_on_cpu_with_two_processes(toy_dataset, tmp_path):
     MULTI_CPU with gloo. On GPUs the same script runs with `accelerate launch --multi_gpu --num_processes N`.)
     """
     out_dir = tmp_path / "ddp"
-    cmd = [str(BIN / "torchrun"), "--nproc_per_node=2", "--master_port=0", "--rdzv_backend=c10d",
-           "--rdzv_endpoint=localhost:0", str(BIN / "lerobot-train"),
-           *train_args(*toy_dataset, out_dir, 4, "--policy.ema_decay=0.0")]  # fmt: skip
+    cmd = [
+        str(BIN / "torchrun"),
+        "--nproc_per_node=2",
+        "--master_port=0",
+        "--rdzv_backend=c10d",
+        "--rdzv_endpoint=localhost:0",
+        str(BIN / "lerobot-train"),
+        *train_args(*toy_dataset, out_dir, 4, "--policy.ema_decay=0.0"),
+    ]
     out = run(cmd, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "x 2 = 16" in out.stdout + out.stderr  # effective batch size: two ranks of 8

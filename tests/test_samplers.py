@@ -62,10 +62,14 @@ def test_sigmoid_betas_match_diffusers_ddpm():
 @pytest.mark.parametrize("n", [100, 10])
 def test_ddpm_steps_match_diffusers(beta_schedule, ptype, spacing, variance, clip, n):
     ref = diffusers.DDPMScheduler(
-        num_train_timesteps=T, beta_schedule=beta_schedule, prediction_type=ptype, timestep_spacing=spacing,
+        num_train_timesteps=T,
+        beta_schedule=beta_schedule,
+        prediction_type=ptype,
+        timestep_spacing=spacing,
         variance_type="fixed_small" if variance == "posterior" else "fixed_large",
-        clip_sample=clip is not None, clip_sample_range=clip or 1.0,
-    )  # fmt: skip
+        clip_sample=clip is not None,
+        clip_sample_range=clip or 1.0,
+    )
     ref.set_timesteps(n)
     sched = _ours(ref, n, spacing)
     ref = _in_float64(ref)
@@ -77,8 +81,16 @@ def test_ddpm_steps_match_diffusers(beta_schedule, ptype, spacing, variance, cli
         # the same draw diffusers makes inside step() (float64, since its inputs are)
         noise = torch.randn(SHAPE, generator=torch.Generator().manual_seed(t), dtype=torch.float64).float()
         expected = ref.step(out.double(), t, x.double(), generator=torch.Generator().manual_seed(t)).prev_sample
-        got = ddpm_step(sched, i, x, out, noise, prediction_type=PredictionType(ptype),
-                        variance=DdpmVariance(variance), clip_sample_range=clip)  # fmt: skip
+        got = ddpm_step(
+            sched,
+            i,
+            x,
+            out,
+            noise,
+            prediction_type=PredictionType(ptype),
+            variance=DdpmVariance(variance),
+            clip_sample_range=clip,
+        )
         if not (i == 0 and t > 0 and variance == "beta"):
             # (diffusers adds β-noise at a last step that is not t = 0, as with trailing spacing; we never
             # noise the final sample, as in Ho et al.'s Algorithm 2)
@@ -98,9 +110,13 @@ def test_ddim_steps_match_diffusers(beta_schedule, ptype, spacing, n, eta, clip)
     step for 'leading', for 'trailing' when n divides T, and for 'linspace' only when n = T. With clipping,
     diffusers' `use_clipped_model_output=True` is our choice: ε̂ recomputed from the clamped x̂_0."""
     ref = diffusers.DDIMScheduler(
-        num_train_timesteps=T, beta_schedule=beta_schedule, prediction_type=ptype, timestep_spacing=spacing,
-        clip_sample=clip is not None, clip_sample_range=clip or 1.0,
-    )  # fmt: skip
+        num_train_timesteps=T,
+        beta_schedule=beta_schedule,
+        prediction_type=ptype,
+        timestep_spacing=spacing,
+        clip_sample=clip is not None,
+        clip_sample_range=clip or 1.0,
+    )
     ref.set_timesteps(n)
     sched = _ours(ref, n, spacing)
     ref = _in_float64(ref)

@@ -89,8 +89,17 @@ def run_evaluation(spec: dict) -> tuple[dict, dict]:
     routes = spec["task"].startswith("PointMaze_Ring")
     n = spec["episodes"]
     with torch.no_grad():
-        info = eval_policy(env, policy, env_pre, env_post, pre, post, n_episodes=n, start_seed=start_seed,
-                           return_episode_data=routes or spec.get("return_episode_data", False))  # fmt: skip
+        info = eval_policy(
+            env,
+            policy,
+            env_pre,
+            env_post,
+            pre,
+            post,
+            n_episodes=n,
+            start_seed=start_seed,
+            return_episode_data=routes or spec.get("return_episode_data", False),
+        )
     close_envs(envs)
     successes = [bool(e["success"]) for e in info["per_episode"]][:n]
     result = {

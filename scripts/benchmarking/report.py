@@ -62,7 +62,9 @@ def sample_chunks(policy, post, batch: dict, n: int) -> np.ndarray:
     for _ in range(n):
         policy.reset()
         with torch.inference_mode():
-            out.append(np.stack([post(policy.select_action(batch))[0].numpy() for _ in range(policy.config.n_action_steps)]))
+            out.append(
+                np.stack([post(policy.select_action(batch))[0].numpy() for _ in range(policy.config.n_action_steps)])
+            )
     return np.stack(out)
 
 
@@ -90,9 +92,15 @@ def report(work: Path, out: Path, n_chunks: int, command: str, machine: dict) ->
             policy, pre, post = load_policy(dirs[0] / "checkpoints" / "last" / "pretrained_model")
             batch = start_batch(task, pre) if batch is None else batch  # the same observation for all
             row = {
-                "task": task, "policy": policy_name, "steps": steps, "seeds": len(dirs),
-                "success_mean": float(np.mean(success)), "success_min": min(success), "success_max": max(success),
-                "success_per_seed": success, "episodes": evals[0]["episodes"],
+                "task": task,
+                "policy": policy_name,
+                "steps": steps,
+                "seeds": len(dirs),
+                "success_mean": float(np.mean(success)),
+                "success_min": min(success),
+                "success_max": max(success),
+                "success_per_seed": success,
+                "episodes": evals[0]["episodes"],
                 "chunk_latency_ms": round(chunk_latency_ms(policy, batch), 3),
                 "n_action_steps": policy.config.n_action_steps,
                 # ddpm_head trains each loaded sample at K noise levels per step (noise_samples_per_item)
@@ -100,7 +108,7 @@ def report(work: Path, out: Path, n_chunks: int, command: str, machine: dict) ->
                 "train_samples_per_s": statistics.median(t["samples_per_s"] for t in trains),
                 "train_peak_rss_mb": statistics.median(t["peak_rss_mb"] for t in trains),
                 "params": trains[0]["params"],
-            }  # fmt: skip
+            }
             if "routes" in evals[0]:
                 row["routes"] = {k: sum(e["routes"][k] for e in evals) for k in evals[0]["routes"]}
                 routed = row["routes"]["left"] + row["routes"]["right"]
@@ -116,21 +124,33 @@ def report(work: Path, out: Path, n_chunks: int, command: str, machine: dict) ->
                 axis = []
                 for label, res in points:
                     p2, _, _ = load_policy(dirs[0] / "checkpoints" / "last" / "pretrained_model", res["overrides"])
-                    axis.append({field: ("DD" + label) if prefix == "DD" else float(label), "success": res["success"],
-                                 "routes": res.get("routes"), "chunk_latency_ms": round(chunk_latency_ms(p2, batch), 3)})  # fmt: skip
+                    axis.append(
+                        {
+                            field: ("DD" + label) if prefix == "DD" else float(label),
+                            "success": res["success"],
+                            "routes": res.get("routes"),
+                            "chunk_latency_ms": round(chunk_latency_ms(p2, batch), 3),
+                        }
+                    )
                 if prefix == "DD":
                     axis.sort(key=lambda a: -int(a["sampler"].split("-")[1]))
                 else:
                     axis.sort(key=lambda a: a["guidance_scale"])
                 axes[f"{task}/{policy_name}/{field}"] = axis
     result = {
-        "command": command, "machine": {**machine, "torch_threads": torch.get_num_threads(),
-                                        "torch": torch.__version__, "lerobot": lerobot.__version__},
+        "command": command,
+        "machine": {
+            **machine,
+            "torch_threads": torch.get_num_threads(),
+            "torch": torch.__version__,
+            "lerobot": lerobot.__version__,
+        },
         "protocol": "train: benchmarking/train.py (lerobot-train's setup and update_policy, samples read once); "
-                    "success: LeRobot eval_policy, start_seed 1000; latency: batch 1, median of 50 select_action "
-                    "calls on an empty queue after 5 warm-up, same observation, one policy after the other",
-        "rows": rows, "axes": axes,
-    }  # fmt: skip
+        "success: LeRobot eval_policy, start_seed 1000; latency: batch 1, median of 50 select_action "
+        "calls on an empty queue after 5 warm-up, same observation, one policy after the other",
+        "rows": rows,
+        "axes": axes,
+    }
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2))
     (out.with_suffix(".md")).write_text(markdown(rows, axes))
@@ -182,8 +202,12 @@ def plot_success(rows: list[dict], png: Path) -> None:
         rs = [r for r in rows if r["task"] == task]
         labels = [f"{r['policy']}\n{r['steps']} st, {r['seeds']} s" for r in rs]
         mean = np.array([100 * r["success_mean"] for r in rs])
-        err = np.array([[100 * (r["success_mean"] - r["success_min"]) for r in rs],
-                        [100 * (r["success_max"] - r["success_mean"]) for r in rs]])  # fmt: skip
+        err = np.array(
+            [
+                [100 * (r["success_mean"] - r["success_min"]) for r in rs],
+                [100 * (r["success_max"] - r["success_mean"]) for r in rs],
+            ]
+        )
         colors = ["tab:blue" if r["policy"].startswith("ddpm_head") else "tab:gray" for r in rs]
         ax.bar(range(len(rs)), mean, yerr=err, color=colors, capsize=3)
         ax.set_xticks(range(len(rs)), labels, rotation=60, ha="right", fontsize=7)
@@ -225,12 +249,17 @@ def plot_chunks(chunks: dict, png: Path) -> None:
         for traj in path:
             ax.plot(traj[:, 0], traj[:, 1], alpha=0.25, lw=1)
         routes = row.get("routes", {})
-        ax.set_title(f"{name}\nsuccess {row['success_mean']:.0%}, left {routes.get('left')} / right {routes.get('right')}", fontsize=9)
+        ax.set_title(
+            f"{name}\nsuccess {row['success_mean']:.0%}, left {routes.get('left')} / right {routes.get('right')}",
+            fontsize=9,
+        )
         ax.scatter([0], [0], c="k", s=10)
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel("Σ action x")
     axes[0][0].set_ylabel("Σ action y")
-    fig.suptitle(f"{len(next(iter(chunks.values()))[0])} chunks sampled from the same start observation (ring maze)", fontsize=10)
+    fig.suptitle(
+        f"{len(next(iter(chunks.values()))[0])} chunks sampled from the same start observation (ring maze)", fontsize=10
+    )
     fig.tight_layout()
     fig.savefig(png, dpi=120)
     plt.close(fig)

@@ -59,8 +59,10 @@ def materialise(dataset, cache_dir: Path, check: int = 32) -> dict[str, torch.Te
     dataset[0]  # loads the reader
     reader = dataset._ensure_reader()
     hf = dataset.hf_dataset
-    columns = {k: torch.stack(list(hf[k])) if isinstance(hf[k][0], torch.Tensor) else torch.as_tensor(hf[k])
-               for k in hf.column_names}  # fmt: skip
+    columns = {
+        k: torch.stack(list(hf[k])) if isinstance(hf[k][0], torch.Tensor) else torch.as_tensor(hf[k])
+        for k in hf.column_names
+    }
     abs_index, ep_index = columns["index"].tolist(), columns["episode_index"].tolist()
     windows = {k: [] for k in (reader.delta_indices or {})}
     pads = {k: [] for k in windows}
