@@ -81,7 +81,11 @@ class DdpmHeadConfig(PreTrainedConfig):
     drop_n_last_frames: int | None = None
 
     # ---------------------------------------------------------------- vision (same names as `diffusion`)
-    vision_backbone: str = "resnet18"
+    # The image trunk: "fast_cnn" (four 3x3 convolutions, `fast_cnn_channels`, GroupNorm: about 20x cheaper
+    # to train on a CPU than ResNet-18) or a torchvision "resnet*" (LeRobot diffusion's default, "resnet18").
+    # State-only policies build no image encoder, whatever this says.
+    vision_backbone: str = "fast_cnn"
+    fast_cnn_channels: tuple[int, ...] = (32, 32, 64, 64)
     # A local file with a torchvision state dict (e.g. resnet18-f37072fd.pth), or None for random init.
     pretrained_backbone_weights: str | None = None
     resize_shape: tuple[int, int] | None = None
@@ -90,6 +94,9 @@ class DdpmHeadConfig(PreTrainedConfig):
     use_group_norm: bool = True
     spatial_softmax_num_keypoints: int = 32
     use_separate_rgb_encoder_per_camera: bool = False
+    # DrQ's random shift, training only: pad each image by this many pixels (replicating the border) and crop
+    # it back at a random offset per sample (after resize_shape/crop_shape); 0 turns it off.
+    random_shift_pad: int = 4
 
     # ---------------------------------------------------------------- denoiser network
     # "mlp": a FiLM-conditioned residual MLP over the flattened chunk (fast on CPU);
@@ -166,7 +173,14 @@ class DdpmHeadConfig(PreTrainedConfig):
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"`{name}`={value!r} must be a positive integer.")
 
-        for name in ("n_obs_steps", "horizon", "n_action_steps", "num_train_timesteps", "noise_samples_per_item"):
+        for name in (
+            "n_obs_steps",
+            "horizon",
+            "n_action_steps",
+            "num_train_timesteps",
+            "noise_samples_per_item",
+            "n_groups",
+        ):
             positive(name)
         BetaSchedule.parse(self.beta_schedule)
         PredictionType.parse(self.prediction_type)
@@ -231,10 +245,24 @@ class DdpmHeadConfig(PreTrainedConfig):
             raise ValueError(f"`guidance_scale`={self.guidance_scale} must be >= 0 (1 = no guidance).")
         if not 0.0 <= self.ema_decay < 1.0:
             raise ValueError(f"`ema_decay`={self.ema_decay} must lie in [0, 1).")
-        if not self.vision_backbone.startswith("resnet"):
+        if not isinstance(self.vision_backbone, str) or not (
+            self.vision_backbone == "fast_cnn" or self.vision_backbone.startswith("resnet")
+        ):
             raise ValueError(
-                f"`vision_backbone`={self.vision_backbone!r} must be a torchvision ResNet, e.g. 'resnet18'."
+                f"`vision_backbone`={self.vision_backbone!r} must be 'fast_cnn' or a torchvision ResNet, e.g. 'resnet18'."
             )
+        if self.vision_backbone == "fast_cnn" and self.pretrained_backbone_weights is not None:
+            raise ValueError(
+                f"`pretrained_backbone_weights`={self.pretrained_backbone_weights!r} needs a torchvision ResNet, but "
+                "`vision_backbone`='fast_cnn' is always trained from scratch; add --policy.vision_backbone=resnet18 "
+                "(or drop pretrained_backbone_weights)."
+            )
+        if len(self.fast_cnn_channels) == 0 or any(not isinstance(c, int) or c < 1 for c in self.fast_cnn_channels):
+            raise ValueError(
+                f"`fast_cnn_channels`={list(self.fast_cnn_channels)} must be one or more positive integers, e.g. [32,32,64,64]."
+            )
+        if not isinstance(self.random_shift_pad, int) or self.random_shift_pad < 0:
+            raise ValueError(f"`random_shift_pad`={self.random_shift_pad!r} must be an integer >= 0 (0: no shift).")
         if self.drop_n_last_frames is not None and (
             not isinstance(self.drop_n_last_frames, int) or self.drop_n_last_frames < 0
         ):

@@ -74,6 +74,8 @@ class ObservationEncoder(nn.Module):
                         crop_is_random=config.crop_is_random,
                         use_group_norm=config.use_group_norm,
                         num_keypoints=config.spatial_softmax_num_keypoints,
+                        random_shift_pad=config.random_shift_pad,
+                        fast_cnn_channels=tuple(config.fast_cnn_channels),
                     )
                 )
             image_dim = self.rgb_encoders[0].feature_dim * len(self.image_keys)
@@ -88,15 +90,27 @@ class ObservationEncoder(nn.Module):
         if self.state_key:
             parts.append(batch[self.state_key])  # (B, S, Ds)
         if self.image_keys:
-            B, S = batch[self.image_keys[0]].shape[:2]
-            feats = []
-            for k, key in enumerate(self.image_keys):
-                encoder = self.rgb_encoders[k if len(self.rgb_encoders) > 1 else 0]
-                feats.append(encoder(batch[key].flatten(0, 1)).view(B, S, -1))  # (B, S, 2K)
-            parts.append(torch.cat(feats, dim=-1))
+            parts.append(self.encode_images(batch))  # (B, S, n_cameras · 2K)
         if self.env_key:
             parts.append(batch[self.env_key])  # (B, S, De)
         return torch.cat(parts, dim=-1).flatten(1)  # (B, S · per_step)
+
+    def encode_images(self, batch: dict[str, Tensor]) -> Tensor:
+        """Every camera's frames -> (B, S, n_cameras · 2K), cameras in `image_keys` order.
+
+        One shared encoder sees all cameras (of one size) as one batch of B·S·n_cameras images; separate
+        encoders (or cameras of unequal size, brought to `resize_shape` inside the encoder) run one by one.
+        """
+        images = [batch[key] for key in self.image_keys]  # each (B, S, C, H, W)
+        B, S = images[0].shape[:2]
+        if len(self.rgb_encoders) == 1 and len({tuple(x.shape) for x in images}) == 1:
+            stacked = torch.stack(images, dim=2).flatten(0, 2)  # (B · S · n_cameras, C, H, W)
+            return self.rgb_encoders[0](stacked).view(B, S, -1)
+        feats = []
+        for k, x in enumerate(images):
+            encoder = self.rgb_encoders[k if len(self.rgb_encoders) > 1 else 0]
+            feats.append(encoder(x.flatten(0, 1)).view(B, S, -1))  # (B, S, 2K)
+        return torch.cat(feats, dim=-1)
 
 
 class DdpmHeadModel(nn.Module):
@@ -399,9 +413,9 @@ class DdpmHeadPolicy(PreTrainedPolicy):
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None, **kwargs) -> Tensor:
         """One action (B, A) for the current observation; plans a new chunk when the queue runs dry."""
-        missing = [k for k in self._obs_keys if k not in batch]
-        if missing:
-            raise KeyError(f"select_action needs the observation keys {self._obs_keys}; missing {missing}.")
+        validation.check_observation_keys(self.config, self._obs_keys, batch, "select_action")
+        for k in self.config.image_features:
+            validation.check_image_size(self.config, k, tuple(batch[k].shape[1:]))  # (B, C, H, W)
         for k in self._obs_keys:
             queue = self._queues[k]
             queue.append(batch[k])
@@ -429,10 +443,9 @@ class DdpmHeadPolicy(PreTrainedPolicy):
         """The observation keys of `batch`, each (B, n_obs_steps, ...): as given, or with the time axis added
         when n_obs_steps == 1; anything else is refused with the shape expected."""
         n = self.config.n_obs_steps
+        validation.check_observation_keys(self.config, self._obs_keys, batch, caller)
         out = {}
         for k in self._obs_keys:
-            if k not in batch:
-                raise KeyError(f"ddpm_head was configured with input '{k}', which the batch lacks ({sorted(batch)}).")
             x = batch[k]
             feature_shape = tuple(self.config.input_features[k].shape)
             if x.ndim == len(feature_shape) + 1 and n == 1:
@@ -448,6 +461,8 @@ class DdpmHeadPolicy(PreTrainedPolicy):
                     f"{caller}: '{k}' has shape {tuple(x.shape)}, but n_obs_steps={n} needs (B, {expected}): the last "
                     f"{n} observations, oldest first; {fix}."
                 )
+            if k in self.config.image_features:
+                validation.check_image_size(self.config, k, tuple(x.shape[2:]))
             out[k] = x
         return out
 

@@ -44,6 +44,14 @@ def check_dataset_features(config, dataset_meta) -> None:
 
     features = dataset_to_policy_features(dataset_meta.features)
     for key, ft in {**(config.input_features or {}), **(config.output_features or {})}.items():
+        if key not in features and key in (config.image_features or {}):
+            cameras = sorted(k for k, f in features.items() if f.type.value == "VISUAL")
+            raise ValueError(
+                f"the policy expects the camera {key!r} (shape {tuple(ft.shape)}), which the dataset "
+                f"{getattr(dataset_meta, 'repo_id', '')!r} lacks (its cameras: {cameras}); record that camera, map one "
+                f'onto it with --rename_map=\'{{"{cameras[0] if cameras else "observation.images.<name>"}": "{key}"}}\', '
+                "or train from scratch with --policy.type=ddpm_head."
+            )
         if key not in features:
             raise ValueError(
                 f"the policy expects the feature {key!r} (shape {tuple(ft.shape)}), which the dataset "
@@ -51,8 +59,11 @@ def check_dataset_features(config, dataset_meta) -> None:
                 "use a dataset with that feature, map one onto it with --rename_map, or train from scratch with --policy.type=ddpm_head."
             )
         if tuple(features[key].shape) != tuple(ft.shape):
+            if len(ft.shape) == 3 and config.resize_shape is not None and features[key].shape[0] == ft.shape[0]:
+                continue  # the encoder resizes every frame to resize_shape first
             hint = (
-                "set --policy.resize_shape='[H,W]' when training from scratch, or record the images at the checkpoint's size"
+                "set --policy.resize_shape='[H,W]' when training from scratch, or record the images at the checkpoint's "
+                "size (e.g. --env.observation_height/--env.observation_width)"
                 if len(ft.shape) == 3
                 else "the checkpoint was trained for another robot/task: train from scratch with --policy.type=ddpm_head"
             )
@@ -60,6 +71,40 @@ def check_dataset_features(config, dataset_meta) -> None:
                 f"feature {key!r} is {tuple(features[key].shape)} in the dataset but the policy was built for "
                 f"{tuple(ft.shape)}; {hint}."
             )
+
+
+def check_observation_keys(config, keys, batch: Mapping[str, Any], caller: str) -> None:
+    """Every input the policy was trained with must be in the observation, cameras named with the fix."""
+    missing = [k for k in keys if k not in batch]
+    if not missing:
+        return
+    key = missing[0]
+    have = sorted(k for k in batch if k.startswith("observation."))
+    if key in (config.image_features or {}):
+        cameras = [k for k in have if k.startswith("observation.image")]
+        source = cameras[0] if cameras else "observation.images.<name>"
+        raise ValueError(
+            f"{caller}: the policy was trained with the camera {key!r}, which the observation lacks (it has {have}); "
+            f"render that camera in the env, or map the env's camera onto it with "
+            f'--rename_map=\'{{"{source}": "{key}"}}\'.'
+        )
+    raise ValueError(
+        f"{caller}: the policy was trained with the input {key!r}, which the observation lacks (it has {have}); "
+        f'give the observation that key, or map one onto it with --rename_map=\'{{"<key>": "{key}"}}\'.'
+    )
+
+
+def check_image_size(config, key: str, frame_shape: tuple[int, ...]) -> None:
+    """A camera frame (C, H, W) must have the trained size, unless the encoder resizes (``resize_shape``)."""
+    trained = tuple(config.input_features[key].shape)
+    if tuple(frame_shape) == trained or (config.resize_shape is not None and frame_shape[:1] == trained[:1]):
+        return
+    _, h, w = trained
+    raise ValueError(
+        f"camera {key!r} gives frames of shape {tuple(frame_shape)} but the policy was trained on {trained}; render the "
+        f"env at the trained size (--env.observation_height={h} --env.observation_width={w}), or train with "
+        f"--policy.resize_shape='[{h},{w}]' so that frames of any size are resized."
+    )
 
 
 def check_stats(config, stats: Mapping[str, Mapping[str, Any]] | None) -> None:

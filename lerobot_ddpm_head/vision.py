@@ -1,9 +1,18 @@
-"""Image encoder: a torchvision ResNet trunk, spatial-softmax keypoints, group norm, random crop.
+"""Image encoders: a trunk (a small CNN or a torchvision ResNet), spatial-softmax keypoints, a linear layer.
 
 (N, 3, H, W) normalised images -> (N, 2 K) features, K = ``spatial_softmax_num_keypoints``.
 Diffusion Policy's recipe (Chi et al. 2023, §3.2, after Levine et al. 2016 for the keypoints):
 BatchNorm is swapped for GroupNorm, which behaves the same in training and evaluation and with an EMA of
-the weights; a random crop is the only augmentation (a centre crop at evaluation).
+the weights; a random crop (a centre crop at evaluation) is its augmentation. A random shift (DrQ, Yarats
+et al. 2021: pad by a few pixels, crop back at a random offset, per sample) can be added; it runs in
+training only, so in evaluation the same image always gives the same features.
+
+Trunks (``vision_backbone``):
+
+* ``"fast_cnn"``: four 3x3 convolutions (strides 2, 2, 2, 1; channels ``fast_cnn_channels``, by default
+  32, 32, 64, 64), GroupNorm and ReLU after each: a 96x96 image becomes a 12x12 map, 64x64 an 8x8 one.
+  About 0.07 M parameters, built for training on a CPU (``scripts/benchmark_latency.py`` measures its cost).
+* ``"resnet18"`` (any torchvision ``resnet*``): LeRobot diffusion's trunk, without its avgpool and fc.
 
 Weights are never downloaded: ``pretrained_backbone_weights`` is a path to a local torchvision state dict.
 Pretrained weights keep their BatchNorm layers (``use_group_norm=False``): a fresh GroupNorm would replace
@@ -17,6 +26,8 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
+
+FAST_CNN = "fast_cnn"
 
 
 class SpatialSoftmax(nn.Module):
@@ -37,6 +48,31 @@ class SpatialSoftmax(nn.Module):
         return F.softmax(logits, dim=-1) @ self.pos  # (N, K, 2)
 
 
+def random_shift(x: Tensor, pad: int, generator: torch.Generator | None = None) -> Tensor:
+    """DrQ's augmentation: replicate-pad (N, C, H, W) by `pad` pixels, crop each sample back to H x W at its
+    own random offset in [0, 2 pad]² (an integer shift of up to ±pad pixels)."""
+    N, _, H, W = x.shape
+    padded = F.pad(x, (pad, pad, pad, pad), mode="replicate")  # (N, C, H + 2p, W + 2p)
+    top = torch.randint(0, 2 * pad + 1, (N, 1, 1), generator=generator).to(x.device)
+    left = torch.randint(0, 2 * pad + 1, (N, 1, 1), generator=generator).to(x.device)
+    rows = top + torch.arange(H, device=x.device).view(1, H, 1)  # (N, H, 1)
+    cols = left + torch.arange(W, device=x.device).view(1, 1, W)  # (N, 1, W)
+    n = torch.arange(N, device=x.device).view(N, 1, 1)
+    return padded.permute(0, 2, 3, 1)[n, rows, cols].permute(0, 3, 1, 2)  # (N, C, H, W)
+
+
+def fast_cnn(in_channels: int, channels: tuple[int, ...], use_group_norm: bool = True) -> nn.Sequential:
+    """3x3 convolutions, stride 2 but the last (stride 1), each followed by GroupNorm (or BatchNorm) and ReLU."""
+    layers: list[nn.Module] = []
+    c_in = in_channels
+    for i, c in enumerate(channels):
+        stride = 1 if i == len(channels) - 1 and len(channels) > 1 else 2
+        norm = nn.GroupNorm(max(1, min(8, c // 8)), c) if use_group_norm else nn.BatchNorm2d(c)
+        layers += [nn.Conv2d(c_in, c, kernel_size=3, stride=stride, padding=1), norm, nn.ReLU()]
+        c_in = c
+    return nn.Sequential(*layers)
+
+
 def _replace_batchnorm_with_groupnorm(module: nn.Module) -> None:
     for name, child in module.named_children():
         if isinstance(child, nn.BatchNorm2d):
@@ -48,8 +84,8 @@ def _replace_batchnorm_with_groupnorm(module: nn.Module) -> None:
 def _load_backbone(name: str, weights_path: str | None) -> nn.Module:
     import torchvision
 
-    if not hasattr(torchvision.models, name):
-        raise ValueError(f"`vision_backbone`={name!r} is not a torchvision model; use e.g. 'resnet18'.")
+    if not name.startswith("resnet") or not hasattr(torchvision.models, name):
+        raise ValueError(f"`vision_backbone`={name!r} is not a torchvision ResNet; use e.g. 'resnet18' or 'fast_cnn'.")
     net = getattr(torchvision.models, name)(weights=None)
     if weights_path is not None:
         path = Path(weights_path).expanduser()
@@ -66,7 +102,8 @@ def _load_backbone(name: str, weights_path: str | None) -> nn.Module:
 
 
 class RgbEncoder(nn.Module):
-    """Resize (optional) → crop (random in training, centre in eval) → ResNet trunk → keypoints → linear."""
+    """Resize (optional) → crop (random in training, centre in eval) → random shift (training only) →
+    trunk → keypoints → linear + ReLU."""
 
     def __init__(
         self,
@@ -78,6 +115,8 @@ class RgbEncoder(nn.Module):
         crop_is_random: bool = True,
         use_group_norm: bool = True,
         num_keypoints: int = 32,
+        random_shift_pad: int = 0,
+        fast_cnn_channels: tuple[int, ...] = (32, 32, 64, 64),
     ):
         super().__init__()
         if pretrained_backbone_weights is not None and use_group_norm:
@@ -88,14 +127,26 @@ class RgbEncoder(nn.Module):
         self.resize_shape = tuple(resize_shape) if resize_shape is not None else None
         self.crop_shape = tuple(crop_shape) if crop_shape is not None else None
         self.crop_is_random = crop_is_random
-        net = _load_backbone(backbone, pretrained_backbone_weights)
-        if use_group_norm:
-            _replace_batchnorm_with_groupnorm(net)
-        self.trunk = nn.Sequential(*list(net.children())[:-2])  # drop avgpool and fc
+        self.random_shift_pad = int(random_shift_pad)
+        if backbone == FAST_CNN:
+            if pretrained_backbone_weights is not None:
+                raise ValueError("`pretrained_backbone_weights` is for torchvision ResNets, not 'fast_cnn'.")
+            self.trunk = fast_cnn(image_shape[0], tuple(fast_cnn_channels), use_group_norm)
+        else:
+            net = _load_backbone(backbone, pretrained_backbone_weights)
+            if use_group_norm:
+                _replace_batchnorm_with_groupnorm(net)
+            self.trunk = nn.Sequential(*list(net.children())[:-2])  # drop avgpool and fc
         h, w = self.crop_shape or self.resize_shape or image_shape[1:]
         with torch.no_grad():  # in eval mode: a BatchNorm trunk must not fold this zero image into its running stats
             fmap = self.trunk.eval()(torch.zeros(1, image_shape[0], h, w))  # (1, C, h', w')
         self.trunk.train()
+        if fmap.shape[2] * fmap.shape[3] == 1:
+            raise ValueError(
+                f"images of {h}x{w} give the {backbone} trunk a 1x1 feature map, where spatial-softmax keypoints are "
+                "constant and the trunk gets no gradient; use larger images (--policy.resize_shape, a larger "
+                "--policy.crop_shape) or --policy.vision_backbone=fast_cnn."
+            )
         self.pool = SpatialSoftmax(fmap.shape[1], fmap.shape[2], fmap.shape[3], num_keypoints)
         self.feature_dim = 2 * num_keypoints
         self.out = nn.Sequential(nn.Linear(self.feature_dim, self.feature_dim), nn.ReLU())
@@ -116,5 +167,7 @@ class RgbEncoder(nn.Module):
             x = F.interpolate(x, size=self.resize_shape, mode="bilinear", align_corners=False)
         if self.crop_shape is not None:
             x = self._crop(x)
+        if self.training and self.random_shift_pad > 0:
+            x = random_shift(x, self.random_shift_pad)
         keypoints = self.pool(self.trunk(x))  # (N, K, 2)
         return self.out(keypoints.flatten(1))  # (N, 2K)

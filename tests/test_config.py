@@ -39,13 +39,21 @@ BAD_FIELDS = [
     ({"ema_decay": 1.0}, r"`ema_decay`=1.0 must lie in \[0, 1\)"),
     ({"horizon": 0}, r"`horizon`=0 must be a positive integer"),
     (
-        {"pretrained_backbone_weights": "resnet18.pth"},
+        {"pretrained_backbone_weights": "resnet18.pth", "vision_backbone": "resnet18"},
         (
             r"`pretrained_backbone_weights`='resnet18.pth' with `use_group_norm`=True would replace the loaded BatchNorm.*"
             r"--policy.use_group_norm=false"
         ),
     ),
     ({"drop_n_last_frames": -1}, r"`drop_n_last_frames`=-1 must be an integer >= 0, or null"),
+    ({"n_groups": 0}, r"`n_groups`=0 must be a positive integer"),
+    ({"vision_backbone": "vit"}, r"`vision_backbone`='vit' must be 'fast_cnn' or a torchvision ResNet"),
+    (
+        {"pretrained_backbone_weights": "r.pth", "use_group_norm": False},
+        r"`pretrained_backbone_weights`='r.pth' needs a torchvision ResNet.*--policy.vision_backbone=resnet18",
+    ),
+    ({"fast_cnn_channels": (32, 0)}, r"`fast_cnn_channels`=\[32, 0\] must be one or more positive integers"),
+    ({"random_shift_pad": -2}, r"`random_shift_pad`=-2 must be an integer >= 0"),
 ]
 
 
@@ -93,6 +101,7 @@ def test_feature_checks():
                 input_features={"observation.image": img(32, 32)},
                 pretrained_backbone_weights="/nope.pth",
                 use_group_norm=False,
+                vision_backbone="resnet18",
             )
         )
 
@@ -138,7 +147,7 @@ def test_pretrained_backbone_weights_reach_the_trunk_with_batchnorm_kept(tmp_pat
     torch.nn.init.normal_(net.bn1.weight)  # not the default init, so that "kept" is visible
     torch.nn.init.normal_(net.bn1.running_mean)
     torch.save(net.state_dict(), tmp_path / "resnet18.pth")
-    enc = RgbEncoder((3, 32, 32), pretrained_backbone_weights=str(tmp_path / "resnet18.pth"), use_group_norm=False)
+    enc = RgbEncoder((3, 64, 64), pretrained_backbone_weights=str(tmp_path / "resnet18.pth"), use_group_norm=False)
     bn = enc.trunk[1]
     assert isinstance(bn, torch.nn.BatchNorm2d) and torch.equal(bn.weight, net.bn1.weight)
     assert torch.equal(bn.running_mean, net.bn1.running_mean)  # the shape probe at construction did not update it

@@ -158,10 +158,11 @@ def test_image_inputs_with_a_resnet_encoder():
     cfg = make_config(
         input_features={
             "observation.state": PolicyFeature(FeatureType.STATE, (4,)),
-            "observation.image": PolicyFeature(FeatureType.VISUAL, (3, 40, 40)),
+            "observation.image": PolicyFeature(FeatureType.VISUAL, (3, 72, 72)),
         },
-        crop_shape=(32, 32),
+        crop_shape=(64, 64),  # ResNet-18: a 2x2 feature map
         spatial_softmax_num_keypoints=8,
+        vision_backbone="resnet18",
     )
     policy = DdpmHeadPolicy(cfg)
     batch = make_batch(cfg, batch_size=2)
@@ -171,7 +172,7 @@ def test_image_inputs_with_a_resnet_encoder():
     assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in policy.modules())  # group norm
     policy.eval()
     assert policy.select_action(
-        {"observation.state": torch.randn(2, 4), "observation.image": torch.rand(2, 3, 40, 40)}
+        {"observation.state": torch.randn(2, 4), "observation.image": torch.rand(2, 3, 72, 72)}
     ).shape == (2, 2)
 
 
