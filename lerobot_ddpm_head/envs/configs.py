@@ -8,7 +8,10 @@ wrapped env, in this process and in AsyncVectorEnv workers (which unpickle the c
 
 Observation mapping (the LeRobot way): proprioception -> ``agent_pos`` (``observation.state``); object
 poses and the goal -> ``environment_state`` (``observation.environment_state``); the optional camera ->
-``pixels`` (``observation.image``). Success is ``info["is_success"]`` for every family.
+``pixels`` (``observation.image``). ``obs_type="pixels_agent_pos"`` (Fetch, PointMaze) gives images and
+proprioception only -- no goal, no object poses: ``pixels`` is a dict of views, ``pixels/<view>`` ->
+``observation.images.<view>``, chosen by ``cameras`` (default: the task's views in its family record).
+Success is ``info["is_success"]`` for every family.
 
 What a family *is* (tasks, spec, success rule, camera, reset options) lives in one record per family in
 :mod:`lerobot_ddpm_head.envs.families`; a config class here adds only the family's own CLI fields.
@@ -22,7 +25,7 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
-from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGE, OBS_STATE
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGE, OBS_IMAGES, OBS_STATE
 
 from lerobot_ddpm_head.envs import specs
 from lerobot_ddpm_head.envs.families import (
@@ -37,7 +40,7 @@ from lerobot_ddpm_head.envs.families import (
 from lerobot_ddpm_head.envs.mazes import resolve_layout
 
 GYM_NAMESPACE = "ddpm_head"
-OBS_TYPES = ("state", "pixels_state")
+OBS_TYPES = ("state", "pixels_state", "pixels_agent_pos")
 _ENTRY_POINT = "lerobot_ddpm_head.envs.factory:make_robotics_env"
 
 
@@ -48,10 +51,13 @@ class _RoboticsEnvConfig(EnvConfig):
     task: str | None = None
     fps: int | None = None  # None: the task's control rate (Fetch 25, PointMaze 50, Adroit 100, Kitchen 12)
     episode_length: int | None = None  # None: the task's upstream TimeLimit
-    obs_type: str = "state"  # "state" (agent_pos + environment_state) or "pixels_state" (+ camera)
+    # "state" (agent_pos + environment_state), "pixels_state" (+ one camera) or "pixels_agent_pos" (the views
+    # in `cameras` + agent_pos; no goal, no object poses)
+    obs_type: str = "state"
     observation_height: int = 96
     observation_width: int = 96
-    camera_name: str | None = None  # a MuJoCo camera name; None: the env's default free camera
+    camera_name: str | None = None  # pixels_state: a MuJoCo camera name; None: the family's first view
+    cameras: list[str] | None = None  # pixels_agent_pos: view names (None: the task's default views)
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(default_factory=dict)
 
@@ -62,34 +68,52 @@ class _RoboticsEnvConfig(EnvConfig):
 
     def __post_init__(self):
         if self.obs_type not in OBS_TYPES:
-            raise ValueError(f"obs_type={self.obs_type!r} is not supported: use 'state' or 'pixels_state'.")
+            raise ValueError(f"obs_type={self.obs_type!r} is not supported: use one of {', '.join(OBS_TYPES)}.")
         if self.observation_height < 8 or self.observation_width < 8:
             raise ValueError(
                 f"camera size {self.observation_height}x{self.observation_width} is too small: "
                 f"use at least 8x8 (96x96 is the default)."
             )
         spec = self._spec()  # validates the task
+        self._resolve_cameras()
         if self.fps is None:
             self.fps = spec.fps
         if self.episode_length is None:
             self.episode_length = spec.episode_length
         if self.episode_length < 1:
             raise ValueError(f"episode_length={self.episode_length} must be >= 1.")
+        image = PolicyFeature(type=FeatureType.VISUAL, shape=(self.observation_height, self.observation_width, 3))
         self.features = {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(spec.action_dim,)),
             "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(len(spec.state_names),)),
-            "environment_state": PolicyFeature(type=FeatureType.ENV, shape=(len(spec.env_state_names),)),
         }
+        self.features_map = {ACTION: ACTION, "agent_pos": OBS_STATE}
+        if self.obs_type != "pixels_agent_pos":
+            self.features["environment_state"] = PolicyFeature(type=FeatureType.ENV, shape=(len(spec.env_state_names),))
+            self.features_map.update({"environment_state": OBS_ENV_STATE, "pixels": OBS_IMAGE})
         if self.camera:
-            self.features["pixels"] = PolicyFeature(
-                type=FeatureType.VISUAL, shape=(self.observation_height, self.observation_width, 3)
+            self.features["pixels"] = image
+        for name in self.cameras or ():
+            self.features[f"pixels/{name}"] = image
+            self.features_map[f"pixels/{name}"] = f"{OBS_IMAGES}.{name}"
+
+    def _resolve_cameras(self) -> None:
+        fam = self.env_family
+        if self.obs_type != "pixels_agent_pos":
+            if self.cameras is not None:
+                raise ValueError(
+                    f"cameras={self.cameras!r} applies to obs_type='pixels_agent_pos', not {self.obs_type!r}: "
+                    f"drop it (pixels_state takes camera_name)."
+                )
+            return
+        if not fam.pixel_cameras:
+            offered = [f.name for f in FAMILIES.values() if f.pixel_cameras]
+            raise ValueError(
+                f"obs_type='pixels_agent_pos' is not offered for {fam.name}: use it with "
+                f"{' or '.join(offered)}, or obs_type 'state' / 'pixels_state'."
             )
-        self.features_map = {
-            ACTION: ACTION,
-            "agent_pos": OBS_STATE,
-            "environment_state": OBS_ENV_STATE,
-            "pixels": OBS_IMAGE,
-        }
+        self.cameras = list(fam.default_cameras(self.task) if self.cameras is None else self.cameras)
+        fam.check_cameras(self.cameras)
 
     # ------------------------------------------------------------------ what LeRobot reads
     @property
@@ -126,6 +150,7 @@ class _RoboticsEnvConfig(EnvConfig):
             "width": self.observation_width,
             "height": self.observation_height,
             "camera_name": self.camera_name,
+            "cameras": list(self.cameras) if self.cameras else None,
             "episode_length": self.episode_length,
             "max_episode_steps": self.episode_length,
             **self._family_kwargs(),
@@ -135,17 +160,23 @@ class _RoboticsEnvConfig(EnvConfig):
     def dataset_features(self, use_videos: bool = True) -> dict[str, dict]:
         """LeRobotDataset features matching :attr:`features` one to one (after LeRobot's renaming)."""
         spec = self.spec
-        feats = {
-            OBS_STATE: {"dtype": "float32", "shape": (len(spec.state_names),), "names": spec.state_names},
-            OBS_ENV_STATE: {"dtype": "float32", "shape": (len(spec.env_state_names),), "names": spec.env_state_names},
-            ACTION: {"dtype": "float32", "shape": (spec.action_dim,), "names": spec.action_names},
+        image = {
+            "dtype": "video" if use_videos else "image",
+            "shape": (self.observation_height, self.observation_width, 3),
+            "names": ["height", "width", "channels"],
         }
-        if self.camera:
-            feats[OBS_IMAGE] = {
-                "dtype": "video" if use_videos else "image",
-                "shape": (self.observation_height, self.observation_width, 3),
-                "names": ["height", "width", "channels"],
+        feats = {OBS_STATE: {"dtype": "float32", "shape": (len(spec.state_names),), "names": spec.state_names}}
+        if self.obs_type != "pixels_agent_pos":
+            feats[OBS_ENV_STATE] = {
+                "dtype": "float32",
+                "shape": (len(spec.env_state_names),),
+                "names": spec.env_state_names,
             }
+        feats[ACTION] = {"dtype": "float32", "shape": (spec.action_dim,), "names": spec.action_names}
+        if self.camera:
+            feats[OBS_IMAGE] = dict(image)
+        for name in self.cameras or ():
+            feats[f"{OBS_IMAGES}.{name}"] = dict(image)
         return feats
 
     def make(self, **overrides) -> gym.Env:

@@ -21,6 +21,23 @@ def _ensure_gl_backend() -> None:
         os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 
 
+def _sim_holder(env):
+    """The object that owns the simulated ``model``/``data`` (PointMaze keeps them on ``point_env``)."""
+    base = env.unwrapped
+    return next(h for h in (getattr(base, "point_env", None), getattr(base, "robot_env", None), base) if h is not None)
+
+
+def make_views(env, views: dict[str, CameraView], height: int, width: int):
+    """A MultiViewRenderer on the env's simulation. Fetch moves its goal site in ``_render_callback``
+    (upstream calls it before every render), so it is called before each set of frames here too."""
+    from lerobot_ddpm_head.envs.cameras import MultiViewRenderer
+
+    holder = _sim_holder(env)
+    return MultiViewRenderer(
+        holder.model, holder.data, views, height, width, getattr(env.unwrapped, "_render_callback", None)
+    )
+
+
 def _fast_render_settings(env) -> None:
     """Shadows and multisampling off: a 96x96 frame costs a few ms on one CPU core instead of ~20."""
     base = env.unwrapped
@@ -99,12 +116,14 @@ def make_robotics_env(
     width: int = 96,
     height: int = 96,
     camera_name: str | None = None,
+    cameras: list[str] | None = None,
     episode_length: int | None = None,
     **env_kwargs,
 ):
     """Upstream env (the family's builder) -> fast render settings -> :class:`LeRobotObservationWrapper`.
 
-    ``env_kwargs`` are the family's own (``EnvFamily.env_kwargs``: PointMaze's layout, Kitchen's tasks);
+    ``obs_type="pixels_agent_pos"`` renders ``cameras`` (view names of the family; None: the task's default
+    views) with one reused ``mujoco.Renderer`` each. ``env_kwargs`` are the family's own (``EnvFamily.env_kwargs``: PointMaze's layout, Kitchen's tasks);
     gym.make adds the TimeLimit (``max_episode_steps``) outside this wrapper.
     """
     fam = get_family(family)
@@ -128,11 +147,17 @@ def make_robotics_env(
     env, reset_options = fam.builder(spec, make_kwargs, **kwargs)
     _fast_render_settings(env)
     _set_camera(env, CameraView(mujoco_camera=camera_name) if camera_name is not None else fam.default_view)
+    views = None
+    if obs_type == "pixels_agent_pos":
+        names = list(fam.default_cameras(task) if cameras is None else cameras)
+        fam.check_cameras(names)
+        views = make_views(env, {n: fam.cameras[n] for n in names}, height, width)
     return LeRobotObservationWrapper(
         env,
         spec,
         lambda raw, info: fam.success(raw, info, kwargs),
         camera=obs_type == "pixels_state",
+        views=views,
         reset_options=reset_options,
         terminate_on_success=fam.terminates_on_success,
         upstream_option_keys=fam.reset_option_keys,

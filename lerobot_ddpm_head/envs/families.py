@@ -10,9 +10,9 @@ one EnvConfig subclass (its own fields) and, if ``gym.make(spec.gym_id)`` is not
 Observation roles, per family: the TaskSpec splits an observation into proprioception (``agent_pos`` ->
 ``observation.state``: what the robot knows of itself) and task state (``environment_state`` ->
 ``observation.environment_state``: object poses and the goal). ``cameras`` names the family's viewpoints;
-the first one is the ``pixels_state`` camera (``observation.image``). An observation type of camera images
-plus proprioception reads exactly these two things: ``spec.agent_pos`` for the state, and one
-``observation.images.<name>`` per entry of ``cameras``.
+the first one is the ``pixels_state`` camera (``observation.image``). The ``pixels_agent_pos`` observation
+(camera images plus proprioception) reads exactly these two things: ``spec.agent_pos`` for the state, and
+one ``observation.images.<name>`` per chosen view (``pixel_cameras``/``task_cameras`` by default).
 
 Pure Python: no mujoco, no gymnasium_robotics.
 """
@@ -36,11 +36,13 @@ def resolve(entry_point: str) -> Any:
 
 @dataclass(frozen=True)
 class CameraView:
-    """One viewpoint: a camera of the MuJoCo model (``mujoco_camera``), or a free camera (``free``: the
-    renderer's ``default_cam_config`` -- lookat, distance, azimuth, elevation). Neither: the env's own view."""
+    """One viewpoint: a camera of the MuJoCo model (``mujoco_camera``), a free camera (``free``: the
+    renderer's ``default_cam_config`` -- lookat, distance, azimuth, elevation), or ``top_down``: straight
+    down onto the arena, fitted to the extent of its walls (a maze of any size). None: the env's own view."""
 
     mujoco_camera: str | None = None
     free: Mapping[str, Any] | None = None
+    top_down: bool = False
 
 
 @dataclass(frozen=True)
@@ -56,6 +58,9 @@ class EnvFamily:
     terminates_on_success: bool = False  # the episode ends exactly on success (a recorded termination = success)
     reset_option_keys: tuple[str, ...] = ()  # upstream reset(options=...) keys passed through by the wrapper
     cameras: Mapping[str, CameraView] = field(default_factory=lambda: {"default": CameraView()})
+    # ^ view name -> CameraView; the first is the pixels_state camera (observation.image)
+    pixel_cameras: tuple[str, ...] = ()  # pixels_agent_pos default views (); empty: that obs type is not offered
+    task_cameras: Mapping[str, tuple[str, ...]] = field(default_factory=dict)  # task -> its own default views
     descriptions: Mapping[str, str] = field(default_factory=dict)  # task -> language instruction (else: task)
     from_minari: Callable[[str, Mapping[str, Any]], tuple[str, dict]] | None = None
     # ^ (env id, the Minari env spec's kwargs) -> (task, config kwargs); None: no config kwargs
@@ -71,6 +76,20 @@ class EnvFamily:
     @property
     def default_view(self) -> CameraView:
         return next(iter(self.cameras.values()))
+
+    def default_cameras(self, task: str) -> tuple[str, ...]:
+        """The views a ``pixels_agent_pos`` observation of ``task`` shows when ``cameras`` is not given."""
+        return self.task_cameras.get(task, self.pixel_cameras)
+
+    def check_cameras(self, names) -> None:
+        """One-line ValueError for an unknown, repeated or missing view name."""
+        if not names:
+            raise ValueError(f"cameras is empty: name at least one of {', '.join(self.cameras)}.")
+        for name in names:
+            if name not in self.cameras:
+                raise ValueError(f"camera {name!r} is not a view of {self.name}: use one of {', '.join(self.cameras)}.")
+        if len(set(names)) != len(names):
+            raise ValueError(f"cameras={list(names)} names a view twice: name each view once.")
 
     def description(self, task: str) -> str:
         return self.descriptions.get(task, task)
@@ -112,6 +131,7 @@ def _kitchen_from_minari(env_id: str, kwargs: Mapping[str, Any]) -> tuple[str, d
 
 
 _CONFIGS = "lerobot_ddpm_head.envs.configs"
+_FETCH_WORKSPACE = [1.34, 0.75, 0.46]  # the table centre under the gripper's start, a little above the table
 _FACTORY = "lerobot_ddpm_head.envs.factory"
 
 FETCH = EnvFamily(
@@ -122,10 +142,23 @@ FETCH = EnvFamily(
     config_class=f"{_CONFIGS}:FetchEnvConfig",
     build=f"{_FACTORY}:make_upstream",
     success=_fetch_success,
-    # A free camera that frames the table (the upstream default makes the block a few pixels at 96 px).
+    # Free cameras around the table (the upstream default makes the block a few pixels at 96 px). "wide" is the
+    # pixels_state camera (the whole table); "front", "side" and "top" frame the workspace closely (objects and
+    # goals within 0.15 m of the table centre, Reach's goal up to 0.15 m above the gripper's start): a pair of
+    # them gives depth, and what the gripper hides from one view the other shows.
     cameras={
-        "front": CameraView(free={"lookat": [1.3, 0.75, 0.45], "distance": 1.1, "azimuth": 180.0, "elevation": -40.0})
+        "wide": CameraView(free={"lookat": [1.3, 0.75, 0.45], "distance": 1.1, "azimuth": 180.0, "elevation": -40.0}),
+        "front": CameraView(free={"lookat": _FETCH_WORKSPACE, "distance": 0.75, "azimuth": 180.0, "elevation": -40.0}),
+        "side": CameraView(free={"lookat": _FETCH_WORKSPACE, "distance": 0.75, "azimuth": 90.0, "elevation": -35.0}),
+        "top": CameraView(free={"lookat": [1.34, 0.75, 0.42], "distance": 0.9, "azimuth": 90.0, "elevation": -65.0}),
+        # PickAndPlace's goal can float up to 0.45 m above the table: a side view framed taller
+        "side_tall": CameraView(
+            free={"lookat": [1.34, 0.75, 0.6], "distance": 1.0, "azimuth": 90.0, "elevation": -25.0}
+        ),
     },
+    pixel_cameras=("front", "side"),
+    # Slide's goal lies up to 0.3 m beyond the close frame; PickAndPlace's goal up to 0.45 m above the table
+    task_cameras={"FetchSlide-v4": ("wide", "side"), "FetchPickAndPlace-v4": ("wide", "side_tall")},
     descriptions={
         "FetchReach-v4": "Move the gripper to the red target.",
         "FetchPush-v4": "Push the block to the red target.",
@@ -144,6 +177,9 @@ POINTMAZE = EnvFamily(
     env_kwargs={"maze_map": None, "start_cell": None, "goal_cell": None},
     terminates_on_success=True,  # continuing_task=False; is_success and termination are kept together
     reset_option_keys=("reset_cell", "goal_cell"),
+    # "default": the upstream oblique view (pixels_state); "top": straight down, fitted to the maze's walls.
+    cameras={"default": CameraView(), "top": CameraView(top_down=True)},
+    pixel_cameras=("top",),
     descriptions={"PointMaze_Ring-v3": "Drive the ball around the pillar to the goal."},
     from_minari=_pointmaze_from_minari,
 )

@@ -1,9 +1,11 @@
 """One gym wrapper that turns any of our gymnasium-robotics envs into LeRobot's observation contract.
 
-``{"agent_pos": float32, "environment_state": float32[, "pixels": uint8 (H, W, 3)]}`` and
-``info["is_success"]`` (bool) on every reset and step. The raw upstream observation stays available as
-``env.raw_obs`` (for experts and for the fidelity test). Behaviour is added by wrapping, never by
-subclassing the upstream env.
+``{"agent_pos": float32, "environment_state": float32[, "pixels": uint8 (H, W, 3)]}`` (``state``,
+``pixels_state``) or ``{"agent_pos": float32, "pixels": {view: uint8 (H, W, 3)}}`` (``pixels_agent_pos``: no
+goal, no object poses), and ``info["is_success"]`` (bool) on every reset and step. The raw upstream
+observation stays available as ``env.raw_obs`` and the full state mapping as ``env.state_obs`` (what the
+scripted experts read, whatever the policy sees). Behaviour is added by wrapping, never by subclassing the
+upstream env.
 """
 
 from __future__ import annotations
@@ -50,6 +52,8 @@ class LeRobotObservationWrapper(gym.Wrapper):
         spec: the task's layout of named dims.
         success_fn: ``(raw_obs, info) -> bool`` for this family.
         camera: add ``pixels`` (the env must have been made with ``render_mode="rgb_array"``).
+        views: a :class:`~lerobot_ddpm_head.envs.cameras.MultiViewRenderer`: ``pixels`` becomes its dict of
+            views and ``environment_state`` leaves the observation (``pixels_agent_pos``).
         reset_options: merged into every ``reset(options=...)`` (e.g. PointMaze's fixed cells). Other
             option keys (such as LeRobot's rollout marker) are not passed to the upstream env.
         terminate_on_success: end the episode on the first successful step.
@@ -62,6 +66,7 @@ class LeRobotObservationWrapper(gym.Wrapper):
         success_fn: Callable,
         *,
         camera: bool = False,
+        views=None,
         reset_options: dict | None = None,
         terminate_on_success: bool = False,
         task_description: str | None = None,
@@ -71,19 +76,23 @@ class LeRobotObservationWrapper(gym.Wrapper):
         self.spec_ = spec
         self._success_fn = success_fn
         self.camera = camera
+        self.views = views
         self._reset_options = dict(reset_options or {})
         self._option_keys = set(upstream_option_keys) | set(self._reset_options)
         self.terminate_on_success = terminate_on_success
         self.task = spec.task
         self.task_description = task_description or spec.task
         self.raw_obs = None
-        spaces = {
-            "agent_pos": gym.spaces.Box(-np.inf, np.inf, (len(spec.state_names),), np.float32),
-            "environment_state": gym.spaces.Box(-np.inf, np.inf, (len(spec.env_state_names),), np.float32),
-        }
+        self.state_obs = None
+        spaces = {"agent_pos": gym.spaces.Box(-np.inf, np.inf, (len(spec.state_names),), np.float32)}
+        if views is None:
+            spaces["environment_state"] = gym.spaces.Box(-np.inf, np.inf, (len(spec.env_state_names),), np.float32)
         if camera:
             h, w = self._frame_shape()
             spaces["pixels"] = gym.spaces.Box(0, 255, (h, w, 3), np.uint8)
+        if views is not None:
+            box = gym.spaces.Box(0, 255, (views.height, views.width, 3), np.uint8)
+            spaces["pixels"] = gym.spaces.Dict({name: box for name in views.names})
         self.observation_space = gym.spaces.Dict(spaces)
         self.action_space = gym.spaces.Box(-1.0, 1.0, env.action_space.shape, np.float32)
 
@@ -99,12 +108,25 @@ class LeRobotObservationWrapper(gym.Wrapper):
                 raise RuntimeError(_EGL_HINT.format(err=err)) from err
             raise
 
-    def _observe(self, raw) -> dict[str, np.ndarray]:
+    def _observe(self, raw) -> dict:
         self.raw_obs = raw
-        obs = map_observation(raw, self.spec_)
+        self.state_obs = map_observation(raw, self.spec_)
+        if self.views is not None:
+            try:
+                pixels = self.views.render()
+            except Exception as err:  # noqa: BLE001  (turn GL failures into one actionable line)
+                raise RuntimeError(_EGL_HINT.format(err=err)) from err
+            return {"agent_pos": self.state_obs["agent_pos"].copy(), "pixels": pixels}
+        obs = dict(self.state_obs)
         if self.camera:
             obs["pixels"] = np.ascontiguousarray(self.render(), dtype=np.uint8)
         return obs
+
+    def close(self):
+        if self.views is not None:
+            self.views.close()
+            self.views = None
+        super().close()
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         opts = {k: v for k, v in (options or {}).items() if k in self._option_keys}
