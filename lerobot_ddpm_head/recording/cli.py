@@ -2,6 +2,7 @@
 
 ddpm-head-record --task PointMaze_Ring-v3 --episodes 100 --root data/ring --repo-id me/ring
 ddpm-head-record --task FetchPush-v4 --episodes 200 --camera --only-success --action-noise 0.05
+ddpm-head-record --task FetchPush-v4 --episodes 200 --obs-type pixels_agent_pos --cameras front,side
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ import argparse
 import json
 import logging
 import sys
+
+DEFAULT_VIDEO = True  # camera frames as AV1 video by default (measured in docs/envs_and_recording.md)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -42,11 +45,30 @@ def build_parser() -> argparse.ArgumentParser:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --root")
     g.add_argument("--append", action="store_true", help="add episodes to an existing dataset at --root")
+    p.add_argument(
+        "--obs-type",
+        choices=("state", "pixels_state", "pixels_agent_pos"),
+        default=None,
+        help="what is recorded: state (default), pixels_state (= --camera: state + observation.image) or "
+        "pixels_agent_pos (observation.images.<view> + proprioception only; Fetch and PointMaze)",
+    )
+    p.add_argument(
+        "--cameras",
+        default=None,
+        help="pixels_agent_pos views, comma-separated, e.g. front,side (default: the task's views)",
+    )
     p.add_argument("--camera", action="store_true", help="also record a headless camera (observation.image)")
     p.add_argument("--height", type=int, default=96, help="camera height (default 96)")
     p.add_argument("--width", type=int, default=96, help="camera width (default 96)")
     p.add_argument("--camera-name", default=None, help="MuJoCo camera name (default: the env's view)")
-    p.add_argument("--images", action="store_true", help="store camera frames as PNG images, not video")
+    p.add_argument(
+        "--video",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="store camera frames as AV1 video (--video) or as PNG images in the parquet files (--no-video); "
+        f"default: {'video' if DEFAULT_VIDEO else 'images'}",
+    )
+    p.add_argument("--images", action="store_true", help="the same as --no-video")
     p.add_argument("--episode-length", type=int, default=None, help="steps per episode (default: the task's)")
     p.add_argument("--maze-map", default=None, help="PointMaze layout as JSON, e.g. '[[1,1,1],[1,0,1],...]'")
     p.add_argument("--start-cell", default=None, help="PointMaze start cell 'row,col'")
@@ -55,6 +77,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--private", action="store_true", help="create the Hub repo private")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
+
+
+def _obs_type(args) -> str:
+    if args.obs_type is None:
+        return "pixels_state" if args.camera else "state"
+    if args.camera and args.obs_type != "pixels_state":
+        raise SystemExit(f"error: --camera means --obs-type pixels_state, not {args.obs_type}: pass one of them.")
+    return args.obs_type
+
+
+def _use_videos(args) -> bool:
+    if args.images and args.video:
+        raise SystemExit("error: --images and --video exclude each other: pass one of them.")
+    if args.images:
+        return False
+    return DEFAULT_VIDEO if args.video is None else args.video
 
 
 def _cell(text: str | None, name: str):
@@ -71,10 +109,11 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     cfg_kwargs = {
-        "obs_type": "pixels_state" if args.camera else "state",
+        "obs_type": _obs_type(args),
         "observation_height": args.height,
         "observation_width": args.width,
         "camera_name": args.camera_name,
+        "cameras": [c.strip() for c in args.cameras.split(",") if c.strip()] if args.cameras is not None else None,
         "episode_length": args.episode_length,
     }
     if args.maze_map or args.start_cell or args.goal_cell:
@@ -113,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
             overwrite=args.overwrite,
             append=args.append,
             max_attempts=args.max_attempts,
-            use_videos=not args.images,
+            use_videos=_use_videos(args),
             push_to_hub=args.push_to_hub,
             private=args.private,
             progress=not args.no_progress,

@@ -2,7 +2,8 @@
 one root preparation (create / refuse / overwrite / append), and writing episodes safely under Ctrl-C.
 
 Every frame holds the EnvConfig's features (``observation.state``, ``observation.environment_state``,
-``action``[, ``observation.image``]) plus ``next.reward``, ``next.success``, ``next.done`` and
+``action``[, ``observation.image``]; with ``pixels_agent_pos``: ``observation.state``, ``action`` and
+``observation.images.<view>``) plus ``next.reward``, ``next.success``, ``next.done`` and
 ``episode_seed`` (the ``reset(seed=...)`` of its episode, -1 when unknown).
 """
 
@@ -47,9 +48,10 @@ def build_frame(
     task: str,
 ) -> dict:
     """One ``add_frame`` dict: the env's observation keys renamed the way ``lerobot-eval`` renames them
-    (``cfg.features_map``: ``agent_pos`` -> ``observation.state``, ``pixels`` -> ``observation.image`` ...),
-    the executed action, and what followed it (``next.*``)."""
-    frame = {cfg.features_map[key]: value for key, value in obs.items()}
+    (``cfg.features_map``: ``agent_pos`` -> ``observation.state``, ``pixels`` -> ``observation.image``, a
+    dict of views ``pixels/<view>`` -> ``observation.images.<view>`` ...), the executed action, and what
+    followed it (``next.*``)."""
+    frame = {cfg.features_map[key]: value for key, value in _flat(obs)}
     frame.update(
         {
             ACTION: np.asarray(action, dtype=np.float32),
@@ -61,6 +63,15 @@ def build_frame(
         }
     )
     return frame
+
+
+def _flat(obs: Mapping, prefix: str = ""):
+    """``{"pixels": {"front": a}}`` -> ``("pixels/front", a)``, the key LeRobot's env configs map from."""
+    for key, value in obs.items():
+        if isinstance(value, Mapping):
+            yield from _flat(value, f"{prefix}{key}/")
+        else:
+            yield f"{prefix}{key}", value
 
 
 def prepare_root(root: Path, *, overwrite: bool = False, append: bool = False) -> bool:

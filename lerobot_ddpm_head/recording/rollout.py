@@ -17,17 +17,23 @@ class Step:
     info: dict  # after the step (``info["is_success"]``)
 
 
+def _expert_obs(env, obs: dict) -> dict:
+    return {**obs, **env.get_wrapper_attr("state_obs")}
+
+
 def rollout(env, expert, seed: int, *, action_noise: float = 0.0) -> Iterator[Step]:
     """Reset ``env`` with ``seed`` and yield the expert's steps until the episode ends.
 
     All randomness (the expert's choices, then the action noise) comes from ``default_rng(seed)``, so the
-    same seed gives the same episode bit for bit.
+    same seed gives the same episode bit for bit. The expert reads the env's full state mapping
+    (``state_obs``: agent_pos and environment_state) even when the observation recorded for the policy holds
+    only images and proprioception (``pixels_agent_pos``).
     """
     rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
-    expert.reset(env, obs, rng)
+    expert.reset(env, _expert_obs(env, obs), rng)
     while True:
-        action = expert.act(obs)
+        action = expert.act(_expert_obs(env, obs))
         if action_noise > 0:
             action = action + rng.normal(0.0, action_noise, size=action.shape)
         action = np.clip(action, -1.0, 1.0).astype(np.float32)
