@@ -85,17 +85,18 @@ class ObservationEncoder(nn.Module):
         step_mask[state_dim + image_dim :] = True
         self.register_buffer("goal_mask", step_mask.repeat(self.n_obs_steps), persistent=False)  # (cond_dim,)
 
-    def forward(self, batch: dict[str, Tensor]) -> Tensor:
+    def forward(self, batch: dict[str, Tensor], generator: torch.Generator | None = None) -> Tensor:
+        """`generator` (CPU) drives the images' training augmentation; None: the global RNG."""
         parts = []
         if self.state_key:
             parts.append(batch[self.state_key])  # (B, S, Ds)
         if self.image_keys:
-            parts.append(self.encode_images(batch))  # (B, S, n_cameras · 2K)
+            parts.append(self.encode_images(batch, generator))  # (B, S, n_cameras · 2K)
         if self.env_key:
             parts.append(batch[self.env_key])  # (B, S, De)
         return torch.cat(parts, dim=-1).flatten(1)  # (B, S · per_step)
 
-    def encode_images(self, batch: dict[str, Tensor]) -> Tensor:
+    def encode_images(self, batch: dict[str, Tensor], generator: torch.Generator | None = None) -> Tensor:
         """Every camera's frames -> (B, S, n_cameras · 2K), cameras in `image_keys` order.
 
         One shared encoder sees all cameras (of one size) as one batch of B·S·n_cameras images; separate
@@ -105,11 +106,11 @@ class ObservationEncoder(nn.Module):
         B, S = images[0].shape[:2]
         if len(self.rgb_encoders) == 1 and len({tuple(x.shape) for x in images}) == 1:
             stacked = torch.stack(images, dim=2).flatten(0, 2)  # (B · S · n_cameras, C, H, W)
-            return self.rgb_encoders[0](stacked).view(B, S, -1)
+            return self.rgb_encoders[0](stacked, generator).view(B, S, -1)
         feats = []
         for k, x in enumerate(images):
             encoder = self.rgb_encoders[k if len(self.rgb_encoders) > 1 else 0]
-            feats.append(encoder(x.flatten(0, 1)).view(B, S, -1))  # (B, S, 2K)
+            feats.append(encoder(x.flatten(0, 1), generator).view(B, S, -1))  # (B, S, 2K)
         return torch.cat(feats, dim=-1)
 
 
@@ -211,8 +212,8 @@ class DdpmHeadModel(nn.Module):
     ) -> tuple[Tensor, dict]:
         """L = E_{x_0, t, ε} ||target - f_θ(sqrt(ᾱ_t) x_0 + sqrt(1 - ᾱ_t) ε, t, c)||², target = ε (DDPM eq. 14), x_0 or v.
 
-        t, ε and the condition-dropout coin are drawn from `generator` (a CPU generator), or from the
-        global RNG when it is None.
+        t, ε, the condition-dropout coin and the images' random crop/shift are drawn from `generator` (a CPU
+        generator), or from the global RNG when it is None.
         """
         batch = self.cast_inputs(batch)
         x0 = batch[ACTION]  # (B, horizon, A)
@@ -222,7 +223,7 @@ class DdpmHeadModel(nn.Module):
                 f"the batch's action chunk has {x0.shape[1]} steps but horizon={self.config.horizon}; "
                 "LeRobot's dataset builds chunks from the policy's action_delta_indices, so build the dataset from this config."
             )
-        cond = self.encoder(batch)  # (B, cond_dim)
+        cond = self.encoder(batch, generator)  # (B, cond_dim); the images' augmentation draws from `generator` too
         # K (t, ε) draws per loaded sample: training on a CPU is bound by LeRobot's per-sample data loading,
         # while K more noise levels per sample cost only network time (the image encoder still runs once).
         K = self.config.noise_samples_per_item

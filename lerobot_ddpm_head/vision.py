@@ -151,23 +151,24 @@ class RgbEncoder(nn.Module):
         self.feature_dim = 2 * num_keypoints
         self.out = nn.Sequential(nn.Linear(self.feature_dim, self.feature_dim), nn.ReLU())
 
-    def _crop(self, x: Tensor) -> Tensor:
+    def _crop(self, x: Tensor, generator: torch.Generator | None) -> Tensor:
         ch, cw = self.crop_shape
         H, W = x.shape[-2:]
         if self.training and self.crop_is_random:
-            top = int(torch.randint(0, H - ch + 1, ()).item())
-            left = int(torch.randint(0, W - cw + 1, ()).item())
+            top = int(torch.randint(0, H - ch + 1, (), generator=generator).item())
+            left = int(torch.randint(0, W - cw + 1, (), generator=generator).item())
         else:
             top, left = (H - ch) // 2, (W - cw) // 2
         return x[..., top : top + ch, left : left + cw]
 
-    def forward(self, images: Tensor) -> Tensor:
+    def forward(self, images: Tensor, generator: torch.Generator | None = None) -> Tensor:
+        """(N, 3, H, W) -> (N, 2K). The random crop and shift draw from `generator` (CPU), or the global RNG."""
         x = images  # (N, 3, H, W)
         if self.resize_shape is not None and tuple(x.shape[-2:]) != self.resize_shape:
             x = F.interpolate(x, size=self.resize_shape, mode="bilinear", align_corners=False)
         if self.crop_shape is not None:
-            x = self._crop(x)
+            x = self._crop(x, generator)
         if self.training and self.random_shift_pad > 0:
-            x = random_shift(x, self.random_shift_pad)
+            x = random_shift(x, self.random_shift_pad, generator)
         keypoints = self.pool(self.trunk(x))  # (N, K, 2)
         return self.out(keypoints.flatten(1))  # (N, 2K)

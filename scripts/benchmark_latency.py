@@ -9,6 +9,12 @@ ratio = chunk latency / (steps × one denoiser call), which is 1 when the sample
     python scripts/benchmark_latency.py --quick         # fewer calls, skips LeRobot's 250M-parameter default
 
 The observation/action sizes are the ring maze's (state 4, goal 2, action 2); no dataset is needed.
+
+Image rows: the same chunk with one camera (`observation.images.front`, 3x96x96) beside the state, image
+encoding included: ddpm_head with its fast CNN and with ResNet-18, LeRobot diffusion's ResNet-18 path and
+LeRobot ACT with images (both with random weights: nothing is downloaded). A last table gives the image
+encoders' training cost, one optimiser step of the whole policy (forward, backward, AdamW) on a batch of
+64 samples x n_obs_steps 2 x n cameras, at 64x64 and 96x96, and the cost of encoding 2 frames at batch 1.
 """
 
 from __future__ import annotations
@@ -25,48 +31,125 @@ import torch
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def features():
+IMAGE_KEY = "observation.images.front"
+
+
+def features(cameras: int = 0, size: int = 96):
     from lerobot.configs.types import FeatureType, PolicyFeature
 
     inputs = {
         "observation.state": PolicyFeature(FeatureType.STATE, (4,)),
         "observation.environment_state": PolicyFeature(FeatureType.ENV, (2,)),
     }
+    for k in range(cameras):
+        inputs[IMAGE_KEY if k == 0 else f"observation.images.cam{k}"] = PolicyFeature(
+            FeatureType.VISUAL, (3, size, size)
+        )
     return inputs, {"action": PolicyFeature(FeatureType.ACTION, (2,))}
 
 
-def make_ours(**kw):
+def make_ours(cameras: int = 0, size: int = 96, **kw):
     from lerobot_ddpm_head.configuration_ddpm_head import DdpmHeadConfig
     from lerobot_ddpm_head.modeling_ddpm_head import DdpmHeadPolicy
 
-    inputs, outputs = features()
+    inputs, outputs = features(cameras, size)
     return DdpmHeadPolicy(DdpmHeadConfig(device="cpu", input_features=inputs, output_features=outputs, **kw)).eval()
 
 
-def make_lerobot_diffusion(**kw):
+def make_lerobot_diffusion(cameras: int = 0, **kw):
     from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
     from lerobot.policies.diffusion.modeling_diffusion import DiffusionPolicy
 
-    inputs, outputs = features()
+    inputs, outputs = features(cameras)
     cfg = DiffusionConfig(device="cpu", input_features=inputs, output_features=outputs, **kw)
     return DiffusionPolicy(cfg).eval()
 
 
-def make_lerobot_act(**kw):
+def make_lerobot_act(cameras: int = 0, **kw):
     from lerobot.policies.act.configuration_act import ACTConfig
     from lerobot.policies.act.modeling_act import ACTPolicy
 
-    inputs, outputs = features()
+    inputs, outputs = features(cameras)
     return ACTPolicy(ACTConfig(device="cpu", input_features=inputs, output_features=outputs,
                                pretrained_backbone_weights=None, **kw)).eval()  # fmt: skip
 
 
-def obs_batch(n_obs_steps: int) -> dict[str, torch.Tensor]:
+def obs_batch(n_obs_steps: int, cameras: int = 0, size: int = 96) -> dict[str, torch.Tensor]:
     g = torch.Generator().manual_seed(0)
-    return {
+    batch = {
         "observation.state": torch.randn(1, n_obs_steps, 4, generator=g),
         "observation.environment_state": torch.randn(1, n_obs_steps, 2, generator=g),
     }
+    for key in list(features(cameras, size)[0])[2:]:
+        batch[key] = torch.rand(1, n_obs_steps, 3, size, size, generator=g)
+    return batch
+
+
+def image_rows(calls: int, warmup: int) -> list[dict]:
+    """One chunk (batch 1, DDIM-10 for the diffusion heads) from state + one 96x96 camera, encoding included."""
+    rows = []
+
+    def add(name, policy, ms, encode_ms=None, note=""):
+        model = getattr(policy, "model", None) or getattr(policy, "diffusion", None)
+        row = {"policy": name, "chunk_ms": round(ms, 3), "image_encoding_ms": None if encode_ms is None else round(encode_ms, 3),
+               "params": sum(q.numel() for q in model.parameters()), "note": note}  # fmt: skip
+        rows.append(row)
+        enc = f"   encoding 2 frames {encode_ms:6.2f} ms" if encode_ms is not None else ""
+        print(f"{name:<58} chunk {ms:8.2f} ms{enc}   {row['params'] / 1e6:7.2f} M params", flush=True)
+
+    batch = obs_batch(2, cameras=1)
+    frames = batch[IMAGE_KEY][0]  # (2, 3, 96, 96): the 2 frames one chunk encodes
+    for backbone in ("fast_cnn", "resnet18"):
+        ours = make_ours(cameras=1, vision_backbone=backbone)
+        encoder = ours.inference_model.encoder.rgb_encoders[0]
+        with torch.inference_mode():
+            enc_ms = median_ms(lambda e=encoder: e(frames), calls * 2, warmup)
+        add(f"ddpm_head {backbone} + MLP, DDIM-10, 1 camera 96x96", ours, chunk_ms(ours, calls, warmup, batch), enc_ms)
+    same = dict(horizon=16, n_obs_steps=2, n_action_steps=8, down_dims=(64, 128, 256), noise_scheduler_type="DDIM",
+                num_inference_steps=10, pretrained_backbone_weights=None, use_group_norm=True)  # fmt: skip
+    ours = make_ours(cameras=1, vision_backbone="fast_cnn", denoiser_type="unet", **same)
+    add("ddpm_head fast_cnn + U-Net (64,128,256), DDIM-10", ours, chunk_ms(ours, calls, warmup, batch))
+    theirs = make_lerobot_diffusion(cameras=1, **same)
+    encoder = theirs.diffusion.rgb_encoder
+    encoder = encoder[0] if isinstance(encoder, torch.nn.ModuleList) else encoder  # one encoder per camera
+    with torch.inference_mode():
+        enc_ms = median_ms(lambda: encoder(frames), calls * 2, warmup)
+    add("lerobot diffusion resnet18 + U-Net (64,128,256), DDIM-10", theirs, chunk_ms(theirs, calls, warmup, batch), enc_ms,
+        "LeRobot's image path, random weights")  # fmt: skip
+    act = make_lerobot_act(cameras=1, chunk_size=16, n_action_steps=8, dim_model=128, n_heads=4, dim_feedforward=512)
+    add("lerobot act resnet18 (dim 128, chunk 16), 1 frame", act, chunk_ms(act, calls, warmup, {k: v[:, -1] for k, v in batch.items()}),
+        note="one forward pass per chunk; ACT sees the current frame only")  # fmt: skip
+    return rows
+
+
+def encoder_training_costs(reps: int) -> list[dict]:
+    """One optimiser step of the whole policy (MLP head, noise_samples_per_item 4) on 64 samples x 2 frames x
+    n cameras, no data loading; and encoding 2 frames (batch 1) in eval mode."""
+    rows = []
+    for backbone, size, cameras in (("fast_cnn", 64, 1), ("fast_cnn", 96, 1), ("fast_cnn", 64, 2), ("fast_cnn", 96, 2),
+                                    ("resnet18", 64, 1), ("resnet18", 96, 1), ("resnet18", 96, 2)):  # fmt: skip
+        policy = make_ours(cameras=cameras, size=size, vision_backbone=backbone).train()
+        batch = {k: v.expand(64, *v.shape[1:]).clone() for k, v in obs_batch(2, cameras, size).items()}
+        batch["action"] = torch.rand(64, 16, 2) * 2 - 1
+        batch["action_is_pad"] = torch.zeros(64, 16, dtype=torch.bool)
+        opt = torch.optim.AdamW(policy.model.parameters(), lr=1e-4)
+
+        def step(p=policy, b=batch, o=opt):
+            o.zero_grad()
+            p.forward(b)[0].backward()
+            o.step()
+
+        train_s = median_ms(step, reps, 1) / 1e3
+        encoder = policy.model.encoder.rgb_encoders[0].eval()
+        frames = torch.rand(2, 3, size, size)
+        with torch.inference_mode():
+            enc_ms = median_ms(lambda e=encoder, f=frames: e(f), 50, 5)
+        row = {"encoder": backbone, "size": size, "cameras": cameras, "train_step_s": round(train_s, 3),
+               "encode_2_frames_ms": round(enc_ms, 3), "encoder_params": sum(q.numel() for q in encoder.parameters())}  # fmt: skip
+        rows.append(row)
+        print(f"  {backbone:<9} {size}x{size} x {cameras} camera(s): training step {train_s:6.3f} s (64 x 2 x {cameras} "
+              f"images)   encode 2 frames {enc_ms:6.2f} ms   encoder {row['encoder_params'] / 1e6:.3f} M params", flush=True)  # fmt: skip
+    return rows
 
 
 def median_ms(fn, calls: int, warmup: int) -> float:
@@ -165,7 +248,9 @@ def main(argv=None) -> int:
         add("ddpm_head U-Net (64,128,256)", ours, sched, steps, "same size as the LeRobot row below")
         add("lerobot diffusion (64,128,256)", theirs, sched, steps, "same size, horizon, steps")
     if not args.quick:
-        theirs = make_lerobot_diffusion(noise_scheduler_type="DDIM", num_inference_steps=10, horizon=16, n_action_steps=8)
+        theirs = make_lerobot_diffusion(
+            noise_scheduler_type="DDIM", num_inference_steps=10, horizon=16, n_action_steps=8
+        )
         add("lerobot diffusion default (512,1024,2048)", theirs, "DDIM", 10, "its default U-Net", n_calls=5)
         del theirs
 
@@ -176,12 +261,27 @@ def main(argv=None) -> int:
                       dict(chunk_size=16, n_action_steps=8, dim_model=128, n_heads=4, dim_feedforward=512))):  # fmt: skip
         act = make_lerobot_act(**kw)
         ms = chunk_ms(act, calls, warmup, {k: v[:, 0] for k, v in obs_batch(1).items()})  # ACT: no time axis
-        regression.append({"policy": name, "chunk_ms": round(ms, 3), "params": sum(q.numel() for q in act.parameters())})
+        regression.append(
+            {"policy": name, "chunk_ms": round(ms, 3), "params": sum(q.numel() for q in act.parameters())}
+        )
         print(f"{name:<60} chunk {ms:8.2f} ms   {regression[-1]['params'] / 1e6:7.2f} M params", flush=True)
+
+    print("with images (state + one 96x96 camera, encoding included):")
+    with_images = image_rows(calls, warmup)
+    print("image encoders, training cost (whole policy step, no data loading) and inference cost:")
+    encoder_costs = encoder_training_costs(2 if args.quick else 3)
 
     # the sampler axis of the default head
     axis = []
-    for sched, steps in (("DDPM", 100), ("DDIM", 50), ("DDIM", 20), ("DDIM", 10), ("DDIM", 5), ("DDIM", 2), ("DDIM", 1)):
+    for sched, steps in (
+        ("DDPM", 100),
+        ("DDIM", 50),
+        ("DDIM", 20),
+        ("DDIM", 10),
+        ("DDIM", 5),
+        ("DDIM", 2),
+        ("DDIM", 1),
+    ):
         ms = chunk_ms(make_ours(noise_scheduler_type=sched, num_inference_steps=steps), calls, warmup)
         axis.append({"sampler": sched, "steps": steps, "chunk_ms": round(ms, 3)})
         print(f"  ddpm_head default, {sched}-{steps}: {ms:.2f} ms")
@@ -189,7 +289,9 @@ def main(argv=None) -> int:
     pairs = {}
     for r in rows:
         if "(64,128,256)" in r["policy"]:
-            pairs.setdefault((r["sampler"], r["steps"]), {})["ours" if "ddpm_head" in r["policy"] else "lerobot"] = r["chunk_ms"]
+            pairs.setdefault((r["sampler"], r["steps"]), {})["ours" if "ddpm_head" in r["policy"] else "lerobot"] = r[
+                "chunk_ms"
+            ]
     ratios = {f"{s}-{n}": round(v["ours"] / v["lerobot"], 3) for (s, n), v in pairs.items() if len(v) == 2}
     print("latency ratio ddpm_head / lerobot diffusion at the same size:", ratios)
 
@@ -197,11 +299,18 @@ def main(argv=None) -> int:
 
     result = {
         "command": "python scripts/benchmark_latency.py" + (" --quick" if args.quick else ""),
-        "machine": {"processor": platform.processor() or platform.machine(), "cpus": torch.get_num_threads(),
-                    "torch": torch.__version__, "lerobot": lerobot.__version__, "python": platform.python_version()},  # fmt: skip
+        "machine": {
+            "processor": platform.processor() or platform.machine(),
+            "cpus": torch.get_num_threads(),
+            "torch": torch.__version__,
+            "lerobot": lerobot.__version__,
+            "python": platform.python_version(),
+        },  # fmt: skip
         "calls": calls,
         "rows": rows,
         "regression_peers": regression,
+        "with_images": with_images,
+        "encoder_costs": encoder_costs,
         "sampler_axis": axis,
         "ratio_same_size": ratios,
     }

@@ -193,3 +193,16 @@ def test_fine_tuning_on_images_of_another_size_is_refused_unless_the_policy_resi
     with pytest.raises(ValueError, match=r"'observation.images.front' is \(3, 48, 48\) in the dataset .*resize_shape"):
         validation.check_dataset_features(image_config(("observation.images.front",)), meta)
     validation.check_dataset_features(image_config(("observation.images.front",), resize_shape=(32, 32)), meta)
+
+
+def test_training_augmentation_draws_from_the_policys_saved_generator_not_the_global_rng():
+    policy = DdpmHeadPolicy(image_config(crop_shape=(28, 28), random_shift_pad=4)).train()
+    batch = make_batch(policy.config, batch_size=4)
+    global_before = torch.get_rng_state()
+    policy.forward(batch)
+    assert torch.equal(torch.get_rng_state(), global_before)  # so that LeRobot's --resume continues the stream
+    encoder = policy.model.encoder
+    gen = torch.Generator().manual_seed(3)
+    first = encoder(batch, gen)
+    assert torch.equal(encoder(batch, torch.Generator().manual_seed(3)), first)  # same generator state, same crops
+    assert not torch.equal(encoder(batch, gen), first)  # the next draw differs
