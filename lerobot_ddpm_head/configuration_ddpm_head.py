@@ -14,6 +14,7 @@ Every check raises ``ValueError`` naming the field, the offending value and what
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass, field
 
 from lerobot.configs import NormalizationMode, PreTrainedConfig
@@ -180,8 +181,21 @@ class DdpmHeadConfig(PreTrainedConfig):
             "num_train_timesteps",
             "noise_samples_per_item",
             "n_groups",
+            "mlp_hidden_dim",
+            "mlp_num_blocks",
+            "diffusion_step_embed_dim",
+            "kernel_size",
         ):
             positive(name)
+        for name in ("eta", "beta_start", "beta_end", "clip_sample_range", "guidance_scale", "ema_decay"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"`{name}`={value!r} must be a finite number.")
+        if self.kernel_size % 2 == 0:
+            raise ValueError(
+                f"`kernel_size`={self.kernel_size} must be odd, so that the U-Net's same-padding convolutions keep "
+                f"the chunk length (e.g. {self.kernel_size - 1} or {self.kernel_size + 1})."
+            )
         BetaSchedule.parse(self.beta_schedule)
         PredictionType.parse(self.prediction_type)
         TimestepSpacing.parse(self.timestep_spacing)

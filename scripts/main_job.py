@@ -44,6 +44,18 @@ def _human_steps(s: str) -> float:
     return float(s[:-1]) * mult[s[-1]] if s[-1] in mult else float(s)
 
 
+def record_flags(env: dict) -> list[str]:
+    """The recorder's flags for what a config's env observes: the observation type, camera size and views."""
+    obs_type = env.get("obs_type", "state")
+    if obs_type == "state":
+        return []
+    flags = ["--obs-type", obs_type]
+    flags += ["--height", str(env.get("observation_height", 96)), "--width", str(env.get("observation_width", 96))]
+    if env.get("cameras"):
+        flags += ["--cameras", ",".join(env["cameras"])]
+    return flags
+
+
 def banner(text: str) -> None:
     print(f"\n\033[1m==> {text}\033[0m", flush=True)
 
@@ -225,7 +237,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"reusing the dataset already in {data} (delete it, or pass --data-root, to record anew)")
     else:
         run([str(BIN / "ddpm-head-record"), "--task", env_task, "--episodes", str(args.episodes),
-             "--root", str(data), "--repo-id", repo_id, "--only-success"], log=run_dir / "record.log")  # fmt: skip
+             "--root", str(data), "--repo-id", repo_id, "--only-success", *record_flags(cfg["env"])],
+            log=run_dir / "record.log")  # fmt: skip
     timings["record"] = time.perf_counter() - t0
 
     banner(f"2/3 train ddpm_head with lerobot-train ({config.relative_to(ROOT)})")

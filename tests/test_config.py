@@ -12,6 +12,11 @@ from lerobot_ddpm_head import DdpmHeadConfig
 from lerobot_ddpm_head.modeling_ddpm_head import DdpmHeadPolicy
 
 BAD_FIELDS = [
+    ({"kernel_size": 4, "denoiser_type": "unet"}, r"`kernel_size`=4 must be odd.*\(e\.g\. 3 or 5\)"),
+    ({"clip_sample_range": float("nan")}, r"`clip_sample_range`=nan must be a finite number"),
+    ({"guidance_scale": float("inf"), "condition_dropout_prob": 0.1}, r"`guidance_scale`=inf must be a finite number"),
+    ({"guidance_scale": float("nan")}, r"`guidance_scale`=nan must be a finite number"),
+    ({"mlp_hidden_dim": 0}, r"`mlp_hidden_dim`=0 must be a positive integer"),
     (
         {"beta_schedule": "cosin"},
         r"`?beta_schedule`?='cosin' is not a known noise schedule; use one of .*'squaredcos_cap_v2'",

@@ -28,7 +28,9 @@ def _main_job():
 def test_config_parses_as_a_train_pipeline_config(path):
     cfg = draccus.parse(config_class=TrainPipelineConfig, config_path=str(path), args=[])
     assert isinstance(cfg.policy, DdpmHeadConfig)
-    assert cfg.env is not None and cfg.env.task == path.stem  # the file is named after the task it trains
+    # the file is named after the task it trains, "-pixels" when it trains from the cameras only
+    assert cfg.env is not None and path.stem in (cfg.env.task, f"{cfg.env.task}-pixels")
+    assert (cfg.env.obs_type == "pixels_agent_pos") == path.stem.endswith("-pixels")
     assert cfg.policy.n_action_steps <= cfg.policy.horizon - cfg.policy.n_obs_steps + 1
     assert cfg.eval.n_episodes == 50 and cfg.steps > 0
     raw = json.loads(path.read_text())
@@ -39,3 +41,15 @@ def test_main_job_default_and_demo_counts_name_existing_configs():
     job = _main_job()  # job.TASKS is the same glob of configs/, so only what is written by hand is checked
     assert job.DEFAULT_TASK in job.TASKS
     assert set(job.DEMOS) <= set(job.TASKS), "a demonstration count for a task without a config"
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.stem)
+def test_main_job_records_what_the_config_observes(path):
+    from lerobot_ddpm_head.recording.cli import build_parser
+
+    env = json.loads(path.read_text())["env"]
+    flags = _main_job().record_flags(env)
+    args = build_parser().parse_args(["--task", env["task"], *flags])
+    assert (args.obs_type or "state") == env.get("obs_type", "state")
+    if args.obs_type is not None:
+        assert (args.height, args.width) == (env.get("observation_height", 96), env.get("observation_width", 96))
