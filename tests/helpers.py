@@ -85,3 +85,39 @@ def make_batch(cfg, batch_size: int = 8, seed: int = 0) -> dict[str, torch.Tenso
     batch["action"] = torch.rand(batch_size, cfg.horizon, a, generator=g) * 2 - 1
     batch["action_is_pad"] = torch.zeros(batch_size, cfg.horizon, dtype=torch.bool)
     return batch
+
+
+def save_tiny_act(root: Path, repo_id: str, out: Path, chunk_size: int) -> Path:
+    """An untrained, tiny LeRobot ACT policy for a recorded dataset's features, saved with its processors.
+
+    ACT (random init, nothing downloaded) accepts state and any number of cameras, so `lerobot-eval` with it
+    proves that a dataset's keys and an env's keys match without training anything.
+    """
+    from lerobot.configs.types import FeatureType
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot.policies.act.configuration_act import ACTConfig
+    from lerobot.policies.act.modeling_act import ACTPolicy
+    from lerobot.policies.factory import make_pre_post_processors
+    from lerobot.utils.feature_utils import dataset_to_policy_features
+
+    ds = LeRobotDataset(repo_id, root=root)
+    feats = dataset_to_policy_features(ds.meta.features)
+    feats = {k: f for k, f in feats.items() if k.startswith("observation.") or k == "action"}
+    cfg = ACTConfig(
+        input_features={k: f for k, f in feats.items() if f.type is not FeatureType.ACTION},
+        output_features={k: f for k, f in feats.items() if f.type is FeatureType.ACTION},
+        pretrained_backbone_weights=None,  # random init: nothing is downloaded
+        dim_model=32,
+        n_heads=2,
+        dim_feedforward=64,
+        n_encoder_layers=1,
+        n_decoder_layers=1,
+        use_vae=False,
+        chunk_size=chunk_size,
+        n_action_steps=chunk_size,
+        device="cpu",
+    )
+    pre, post = make_pre_post_processors(cfg, dataset_stats=ds.meta.stats)
+    for obj in (ACTPolicy(cfg), pre, post):
+        obj.save_pretrained(out)
+    return out

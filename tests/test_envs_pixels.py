@@ -190,40 +190,15 @@ def test_pointmaze_video_dataset(tmp_path):
 
 @pytest.mark.slow
 def test_lerobot_eval_runs_a_policy_built_from_the_two_camera_dataset(push_pixels, tmp_path):
-    from lerobot.configs.types import FeatureType
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-    from lerobot.policies.act.configuration_act import ACTConfig
-    from lerobot.policies.act.modeling_act import ACTPolicy
-    from lerobot.policies.factory import make_pre_post_processors
-    from lerobot.utils.feature_utils import dataset_to_policy_features
+    from helpers import save_tiny_act
 
     _, root = push_pixels
-    ds = LeRobotDataset("t/push_px", root=root)
-    feats = dataset_to_policy_features(ds.meta.features)
-    feats = {k: f for k, f in feats.items() if k.startswith("observation.") or k == "action"}
-    assert {k for k, f in feats.items() if f.type is FeatureType.VISUAL} == {
+    out = save_tiny_act(root, "t/push_px", tmp_path / "policy", chunk_size=5)
+    cameras = json.loads((out / "config.json").read_text())["input_features"]
+    assert {k for k, f in cameras.items() if f["type"] == "VISUAL"} == {
         "observation.images.front",
         "observation.images.side",
     }
-    cfg = ACTConfig(
-        input_features={k: f for k, f in feats.items() if f.type is not FeatureType.ACTION},
-        output_features={k: f for k, f in feats.items() if f.type is FeatureType.ACTION},
-        pretrained_backbone_weights=None,  # random init: nothing is downloaded
-        dim_model=32,
-        n_heads=2,
-        dim_feedforward=64,
-        n_encoder_layers=1,
-        n_decoder_layers=1,
-        use_vae=False,
-        chunk_size=5,
-        n_action_steps=5,
-        device="cpu",
-    )
-    policy = ACTPolicy(cfg)
-    pre, post = make_pre_post_processors(cfg, dataset_stats=ds.meta.stats)
-    out = tmp_path / "policy"
-    for obj in (policy, pre, post):
-        obj.save_pretrained(out)
     res = subprocess.run(
         [
             str(BIN / "lerobot-eval"),
