@@ -73,7 +73,9 @@ def test_the_benchmark_trainer_leaves_a_lerobot_train_checkpoint(toy_dataset, tm
     assert json.loads((out / "train.json").read_text()) == info
     policy, pre, post = load_policy(ckpt, {"num_inference_steps": 3})
     assert policy.config.num_inference_steps == 3 and policy.config.mlp_hidden_dim == 64
-    assert info["params"] == sum(p.numel() for p in policy.model.parameters())
+    # lerobot-train's count: the learnable parameters (the EMA twin and, without condition dropout, the null
+    # condition are frozen)
+    assert info["params"] == sum(p.numel() for p in policy.parameters() if p.requires_grad)
     assert info["steps"] == 4 and info["seed"] == 3 and info["samples_per_s"] > 0
 
 
