@@ -11,6 +11,7 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -151,3 +152,18 @@ def test_two_harness_evaluations_of_one_checkpoint_give_the_same_episodes(tmp_pa
     first = actions(1000)
     assert torch.equal(first, actions(1000))  # same seed: the same episodes, action for action
     assert not torch.equal(first, actions(1001))  # another seed: other noise, other actions
+
+
+def test_ring_chunk_table_calls_left_right_and_between_by_the_summed_x_action():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "ring_chunks", Path(__file__).resolve().parent.parent / "scripts" / "ring_chunks.py"
+    )
+    ring_chunks = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ring_chunks)
+    step = np.zeros((4, 8, 2))
+    step[0, :, 0], step[1, :, 0], step[2, :, 0], step[3, :, 0] = -1.0, -0.5, 0.1, 1.0  # Σx = -8, -4, 0.8, 8
+    table = ring_chunks.route_table(step)
+    assert (table["left"], table["right"], table["between"]) == (0.5, 0.25, 0.25)
+    assert table["chunks"] == 4 and table["std_sum_x"] > 5

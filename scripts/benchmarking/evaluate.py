@@ -38,10 +38,11 @@ def load_policy(ckpt: Path, overrides: dict | None = None):
     return policy, pre, post
 
 
-def env_config(task: str):
+def env_config(task: str, **fields):
+    """The env config of a task, with `fields` (e.g. obs_type, observation_height, cameras) as --env.<field>=."""
     from lerobot_ddpm_head.envs.configs import FetchEnvConfig, PointMazeEnvConfig
 
-    return (PointMazeEnvConfig if task.startswith("PointMaze") else FetchEnvConfig)(task=task)
+    return (PointMazeEnvConfig if task.startswith("PointMaze") else FetchEnvConfig)(task=task, **fields)
 
 
 def ring_routes(episodes: dict, n: int) -> list[str]:
@@ -70,7 +71,7 @@ def run_evaluation(spec: dict) -> tuple[dict, dict]:
     number as the first env seed; the policy's sampling noise then comes from that seeded global RNG, so
     two evaluations of one checkpoint give the same episodes. Spec keys: checkpoint, task, episodes,
     out, and optionally start_seed (1000, lerobot-eval's default seed), batch_size, overrides,
-    episode_length, return_episode_data.
+    episode_length, return_episode_data, env (env config fields, e.g. {"obs_type": "pixels_agent_pos"}).
     """
     from lerobot.envs import close_envs, make_env, make_env_pre_post_processors
     from lerobot.scripts.lerobot_eval import eval_policy
@@ -79,7 +80,7 @@ def run_evaluation(spec: dict) -> tuple[dict, dict]:
     torch.set_num_threads(1)
     start_seed = spec.get("start_seed", 1000)
     set_seed(start_seed)
-    env_cfg = env_config(spec["task"])
+    env_cfg = env_config(spec["task"], **spec.get("env", {}))
     if spec.get("episode_length"):
         env_cfg.episode_length = spec["episode_length"]
     envs = make_env(env_cfg, n_envs=spec.get("batch_size", 10))

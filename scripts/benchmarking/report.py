@@ -26,16 +26,20 @@ def finished_runs(work: Path) -> dict[tuple[str, str, int], list[Path]]:
     return dict(groups)
 
 
-def start_batch(task: str, pre) -> dict:
-    """The preprocessed first observation of evaluation seed 0 (batch 1): every policy gets the same."""
+def start_batch(task: str, pre, **env_fields) -> dict:
+    """The preprocessed first observation of evaluation seed 0 (batch 1): every policy gets the same.
+
+    `env_fields` are env config fields (e.g. obs_type="pixels_agent_pos" for a policy that sees the cameras).
+    """
     import gymnasium as gym
     from lerobot.envs.utils import preprocess_observation
 
-    cfg = env_config(task)
+    cfg = env_config(task, **env_fields)
     env = gym.make(cfg.gym_id, **cfg.gym_kwargs)
     obs, _ = env.reset(seed=0)
     env.close()
-    return pre(preprocess_observation({k: v[None] for k, v in obs.items()}))
+    batched = {k: {c: im[None] for c, im in v.items()} if isinstance(v, dict) else v[None] for k, v in obs.items()}
+    return pre(preprocess_observation(batched))  # a camera dict ("pixels": {view: image}) becomes one key a view
 
 
 def chunk_latency_ms(policy, batch: dict, calls: int = 50, warmup: int = 5) -> float:
