@@ -56,6 +56,16 @@ def record_flags(env: dict) -> list[str]:
     return flags
 
 
+def eval_env_flags(env: dict) -> list[str]:
+    """lerobot-eval's --env.<field> flags for what a config's env observes (beyond its type and task)."""
+    flags = []
+    for key, value in env.items():
+        if key in ("type", "task"):
+            continue
+        flags.append(f"--env.{key}=[{','.join(value)}]" if isinstance(value, list) else f"--env.{key}={value}")
+    return flags
+
+
 def banner(text: str) -> None:
     print(f"\n\033[1m==> {text}\033[0m", flush=True)
 
@@ -261,7 +271,8 @@ def main(argv: list[str] | None = None) -> int:
     banner(f"3/3 evaluate with lerobot-eval over {args.eval_episodes} episodes")
     t0 = time.perf_counter()
     eval_dir = run_dir / "eval"
-    run([str(BIN / "lerobot-eval"), f"--policy.path={ckpt}", f"--env.type={env_type}", f"--env.task={env_task}",
+    env_flags = [f"--env.type={env_type}", f"--env.task={env_task}", *eval_env_flags(cfg["env"])]
+    run([str(BIN / "lerobot-eval"), f"--policy.path={ckpt}", *env_flags,
          f"--eval.n_episodes={args.eval_episodes}", f"--eval.batch_size={min(10, args.eval_episodes)}",
          "--policy.device=cpu", f"--output_dir={eval_dir}"], log=run_dir / "eval.log")  # fmt: skip
     timings["eval"] = time.perf_counter() - t0
@@ -291,9 +302,7 @@ def main(argv: list[str] | None = None) -> int:
         "\nPublish it:     ddpm-head-push "
         + f"{ckpt} --repo-id <you>/ddpm_head_{repo_id.split('/')[-1]} --eval-info {eval_dir}"
     )
-    print(
-        f"Evaluate again: lerobot-eval --policy.path={ckpt} --env.type={env_type} --env.task={env_task} --eval.n_episodes=50"
-    )
+    print(f"Evaluate again: lerobot-eval --policy.path={ckpt} {shlex.join(env_flags)} --eval.n_episodes=50")
     return 0
 
 

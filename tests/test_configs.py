@@ -53,3 +53,22 @@ def test_main_job_records_what_the_config_observes(path):
     assert (args.obs_type or "state") == env.get("obs_type", "state")
     if args.obs_type is not None:
         assert (args.height, args.width) == (env.get("observation_height", 96), env.get("observation_width", 96))
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.stem)
+def test_main_job_evaluates_in_the_env_the_config_trains_in(path):
+    from lerobot_ddpm_head.envs.configs import config_for_task
+
+    raw = json.loads(path.read_text())
+    flags = _main_job().eval_env_flags(raw["env"])  # parsed below as lerobot-eval parses --env.<field>=
+    env = draccus.parse(
+        config_class=type(config_for_task(raw["env"]["task"])),
+        args=[f"--task={raw['env']['task']}", *[f.replace("--env.", "--") for f in flags]],
+    )
+    trained = draccus.parse(config_class=TrainPipelineConfig, config_path=str(path), args=[]).env
+    assert (env.obs_type, env.observation_height, env.observation_width) == (
+        trained.obs_type,
+        trained.observation_height,
+        trained.observation_width,
+    )
+    assert env.cameras == trained.cameras
