@@ -70,7 +70,7 @@ def banner(text: str) -> None:
     print(f"\n\033[1m==> {text}\033[0m", flush=True)
 
 
-class _QuietTorchcodec:
+class _UpstreamNoise:
     """Keeps harmless upstream notices off the console (the log file keeps them):
 
     * LeRobot's multi-line "Could not load libtorchcodec ... Falling back to 'pyav'" warning, which appears only
@@ -142,7 +142,7 @@ def run(cmd: list[str], log: Path | None = None) -> str:
     """Run a command with its output streaming to the console (and to `log`); fail loudly. Returns its lines."""
     print("$ " + " ".join(shlex.quote(c) for c in cmd), flush=True)
     out_lines: list[str] = []
-    quiet = _QuietTorchcodec()
+    quiet = _UpstreamNoise()
     console = _Stream(sys.stdout, tty=sys.stdout.isatty())
     with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT) as proc:
         with open(log or os.devnull, "w") as logf:
@@ -167,14 +167,14 @@ def training_curve(log_text: str, log_freq: int) -> tuple[list[int], list[float]
     step % log_freq == 0, so the k-th logged line is step k · log_freq. The rounded labels are checked against
     that (a resumed run, which starts counting later, falls back to the labels).
     """
-    points = [(_human_steps(m.group(1)), float(m.group(2))) for m in STEP_LINE.finditer(log_text)]
-    labels = [p[0] for p in points]
-    exact = [k * log_freq for k in range(1, len(points) + 1)]
-    agrees = all(
-        abs(e - lab) <= max(0.5, 0.5 * 10 ** (3 * int(e >= 1000))) for e, lab in zip(exact, labels, strict=True)
-    )
-    steps = exact if agrees else [int(lab) for lab in labels]
-    return steps, [p[1] for p in points]
+    from lerobot.utils.utils import format_big_number  # how lerobot-train writes the step
+
+    matches = list(STEP_LINE.finditer(log_text))
+    labels = [m.group(1) for m in matches]
+    exact = [k * log_freq for k in range(1, len(matches) + 1)]
+    agrees = [format_big_number(e) for e in exact] == labels
+    steps = exact if agrees else [int(_human_steps(lab)) for lab in labels]
+    return steps, [float(m.group(2)) for m in matches]
 
 
 def _default_prediction_type() -> str:

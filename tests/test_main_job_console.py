@@ -75,7 +75,7 @@ def test_training_curve_falls_back_to_the_labels_when_the_count_disagrees():
 
 def test_upstream_notices_stay_off_the_console():
     job = _main_job()
-    quiet = job._QuietTorchcodec()
+    quiet = job._UpstreamNoise()
     lines = [
         "AdroitHandRelocateDense-v1, AdroitHandHammerDense-v1, AdroitHandDoorDense-v1 environment's reward functions were updated",
         "WARNING Could not load libtorchcodec. Likely causes:",
