@@ -145,6 +145,18 @@ class DdpmHeadConfig(PreTrainedConfig):
     # time only. On a CPU, LeRobot's dataset loading (~3-7 ms a sample) dominates a step of the MLP head.
     noise_samples_per_item: int = 4
 
+    # ---------------------------------------------------------------- few-step distillation
+    # A trained ddpm_head checkpoint (its pretrained_model folder) this policy is distilled from: set, the
+    # training loss teaches this network to map x_T to the end point of the teacher's deterministic DDIM path
+    # in one call, and in two (``distillation.py``). Kept in the saved config as the student's provenance;
+    # the teacher is read only while training. `ddpm-head-distill --teacher PATH` fills in the rest.
+    distill_teacher_path: str | None = None
+    # DDIM steps of the teacher's sampler whose end points the student learns (the teacher's DDIM-10 has no
+    # chunks between the ring's two routes; DDIM-1 has 16 %).
+    distill_teacher_steps: int = 10
+    # Optimiser steps of distillation so far, counted by the policy and saved with each checkpoint.
+    distill_train_steps: int = 0
+
     # ---------------------------------------------------------------- training presets
     optimizer_lr: float = 1e-3
     optimizer_betas: tuple[float, float] = (0.95, 0.999)
@@ -290,10 +302,51 @@ class DdpmHeadConfig(PreTrainedConfig):
                 "replace the loaded BatchNorm layers by freshly initialised GroupNorm; add --policy.use_group_norm=false "
                 "to keep the pretrained weights (or drop pretrained_backbone_weights)."
             )
+        if self.distill_teacher_path is not None:
+            self._validate_student()
         for name in ("resize_shape", "crop_shape"):
             shape = getattr(self, name)
             if shape is not None and (len(shape) != 2 or any(int(d) <= 0 for d in shape)):
                 raise ValueError(f"`{name}`={shape} must be a pair of positive integers (H, W) or None.")
+
+    # Sampler settings a distilled student is made for; anything else is refused in one line. The student learns
+    # the teacher's end points from x_T (one call) and from its own first DDIM step (two calls), conditionally:
+    # guidance, if the teacher used it, is inside those end points.
+    STUDENT_SAMPLER = {
+        "noise_scheduler_type": "DDIM",
+        "timestep_spacing": "trailing",
+        "eta": 0.0,
+        "prediction_type": "sample",
+        "guidance_scale": 1.0,
+        "condition_dropout_prob": 0.0,
+    }
+    STUDENT_STEPS = (1, 2)
+
+    def _validate_student(self) -> None:
+        if not isinstance(self.distill_teacher_steps, int) or self.distill_teacher_steps < 1:
+            raise ValueError(f"`distill_teacher_steps`={self.distill_teacher_steps!r} must be a positive integer.")
+        if not self.distill_teacher_steps <= self.num_train_timesteps:
+            raise ValueError(
+                f"`distill_teacher_steps`={self.distill_teacher_steps} must be at most `num_train_timesteps`="
+                f"{self.num_train_timesteps}."
+            )
+        if self.num_inference_steps not in self.STUDENT_STEPS:
+            raise ValueError(
+                f"`num_inference_steps`={self.num_inference_steps}: this policy is a student distilled from "
+                f"{self.distill_teacher_path} for 1 or 2 DDIM steps; use --policy.num_inference_steps=1 (or 2), or "
+                "evaluate the teacher for more steps."
+            )
+        for name, value in self.STUDENT_SAMPLER.items():
+            if getattr(self, name) != value:
+                raise ValueError(
+                    f"`{name}`={getattr(self, name)!r}: this policy is a student distilled from "
+                    f"{self.distill_teacher_path}, made for {name}={value!r} only; drop the override (use the "
+                    "teacher for other samplers)."
+                )
+
+    @property
+    def is_distilled_student(self) -> bool:
+        return self.distill_teacher_path is not None
 
     def validate_features(self) -> None:
         """Checks that need the dataset's features (called by the policy, after LeRobot fills them in)."""

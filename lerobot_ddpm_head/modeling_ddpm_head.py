@@ -27,6 +27,7 @@ Only this module knows about batches, queues and normalisation; the maths lives 
 import copy
 from collections import deque
 from collections.abc import Callable
+from pathlib import Path
 
 import torch
 import torch.nn.functional as F  # noqa: N812
@@ -34,7 +35,7 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 from torch import Tensor, nn
 
-from lerobot_ddpm_head import validation
+from lerobot_ddpm_head import distillation, validation
 from lerobot_ddpm_head.configuration_ddpm_head import DdpmHeadConfig
 from lerobot_ddpm_head.denoiser import ConditionalMlp, ConditionalUnet1d, prepare
 from lerobot_ddpm_head.samplers import DdpmVariance, ddim_sample, ddpm_sample
@@ -323,6 +324,14 @@ class DdpmHeadPolicy(PreTrainedPolicy):
         self._obs_keys = [
             k for k in (OBS_STATE, OBS_ENV_STATE, *config.image_features) if k in (config.input_features or {})
         ]
+        # A distilled student: its teacher (a frozen DdpmHeadModel, not a submodule, so never in the state dict)
+        # is loaded on the first training step. A fresh student (not loaded from a checkpoint of its own) starts
+        # from the teacher's EMA weights.
+        self._teacher: list[DdpmHeadModel] = []
+        if config.is_distilled_student:
+            distillation.check_student_matches(config, distillation.read_teacher_config(config.distill_teacher_path))
+            if config.pretrained_path is None:
+                self._init_from_teacher()
         self.reset()
 
     # ------------------------------------------------------------------ LeRobot hooks
@@ -344,7 +353,11 @@ class DdpmHeadPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def update(self) -> None:
-        """EMA step after each optimiser step: θ_ema ← d θ_ema + (1 - d) θ, d = min(decay, (1 + k)/(10 + k))."""
+        """EMA step after each optimiser step: θ_ema ← d θ_ema + (1 - d) θ, d = min(decay, (1 + k)/(10 + k)).
+
+        A distilled student also counts its distillation steps here (saved in its config)."""
+        if self.config.is_distilled_student:
+            self.config.distill_train_steps += 1
         if self.ema_model is None:
             return
         k = int(self.ema_step)
@@ -378,12 +391,46 @@ class DdpmHeadPolicy(PreTrainedPolicy):
         return self.ema_model if self.ema_model is not None else self.model
 
     def forward(self, batch: dict[str, Tensor], reduction: str = "mean") -> tuple[Tensor, dict]:
-        """Training loss on a batch (see the module docstring for shapes); the batch is not modified."""
+        """Training loss on a batch (see the module docstring for shapes); the batch is not modified.
+
+        A distilled student's loss is the distillation loss against its teacher (`distillation.py`).
+        """
         batch = {**batch, **self._observation_history(batch, caller="forward")}
         gen = self._training_generator()
-        out = self.model.compute_loss(batch, reduction=reduction, generator=gen)
+        if self.config.is_distilled_student:
+            if reduction != "mean":
+                raise ValueError("a distilled student's loss is a batch mean; call forward with reduction='mean'.")
+            out = distillation.distillation_loss(self.model, self.teacher(), batch, generator=gen)
+        else:
+            out = self.model.compute_loss(batch, reduction=reduction, generator=gen)
         self.train_rng_state.copy_(gen.get_state())  # saved with the weights: resume continues the stream
         return out
+
+    # ------------------------------------------------------------------ distillation
+    def teacher(self) -> DdpmHeadModel:
+        """The frozen teacher of a distilled student, loaded once, on this policy's device."""
+        if not self._teacher:
+            self._teacher.append(distillation.load_teacher(self.config))
+        teacher = self._teacher[0]
+        if teacher.null_cond.device != self.model.null_cond.device:
+            teacher.to(self.model.null_cond.device)
+        return teacher
+
+    @torch.no_grad()
+    def _init_from_teacher(self) -> None:
+        """Both the trained network and its EMA twin start as the teacher's EMA weights."""
+        from safetensors.torch import load_file
+
+        loaded = load_file(str(Path(self.config.distill_teacher_path) / "model.safetensors"))
+        ema = {k.removeprefix("ema_model."): v for k, v in loaded.items() if k.startswith("ema_model.")}
+        if not ema:
+            raise distillation.TeacherError(
+                f"teacher {self.config.distill_teacher_path} has no EMA weights in model.safetensors; distil from a "
+                "checkpoint trained with use_ema=true."
+            )
+        self.model.load_state_dict(ema, strict=True)
+        if self.ema_model is not None:
+            self.ema_model.load_state_dict(ema, strict=True)
 
     def _training_generator(self) -> torch.Generator:
         """The generator of the training noise, restored from `train_rng_state` on first use.
