@@ -151,9 +151,10 @@ class DdpmHeadConfig(PreTrainedConfig):
     # in one call, and in two (``distillation.py``). Kept in the saved config as the student's provenance;
     # the teacher is read only while training. `ddpm-head-distill --teacher PATH` fills in the rest.
     distill_teacher_path: str | None = None
-    # DDIM steps of the teacher's sampler whose end points the student learns (the teacher's DDIM-10 has no
-    # chunks between the ring's two routes; DDIM-1 has 16 %).
-    distill_teacher_steps: int = 10
+    # DDIM steps of the teacher's sampler whose end points the student learns. 5: from the ring's start the
+    # teacher's DDIM-5 splits its chunks between the routes as DDIM-10 does, with none between them (DDIM-1:
+    # 16 % between), at half the teacher's cost per distillation step.
+    distill_teacher_steps: int = 5
     # Optimiser steps of distillation so far, counted by the policy and saved with each checkpoint.
     distill_train_steps: int = 0
 

@@ -268,10 +268,10 @@ def prepare(denoiser: ConditionalMlp | ConditionalUnet1d, cond: Tensor, timestep
     n, B = len(timesteps), cond.shape[0]
     t_all = timesteps.repeat_interleave(B)  # (n B,)
     films = denoiser.condition(t_all, cond.repeat(n, 1))  # list of (n B, ·)
-    per_step = [[f[k * B : (k + 1) * B] for f in films] for k in range(n)]
+    per_step = [list(step) for step in zip(*(f.unflatten(0, (n, B)).unbind(0) for f in films), strict=True)]
     index = {int(t): k for k, t in enumerate(timesteps.tolist())}
 
     def denoise(x_t: Tensor, t: Tensor) -> Tensor:
-        return denoiser.forward_conditioned(x_t, per_step[index[int(t[0])]])
+        return denoiser.forward_conditioned(x_t, per_step[index[t.item() if t.numel() == 1 else int(t[0])]])
 
     return denoise

@@ -8,8 +8,9 @@ progress, logging, Hub push all LeRobot's), from the teacher's saved `train_conf
 env, batch size, and the teacher's network, which the student must share), with these changes to the
 policy: `distill_teacher_path` (which makes the loss the distillation loss, `distillation.py`), x_0
 prediction, DDIM with trailing spacing and η = 0, one inference step (two also work), no guidance and
-no condition dropout, and a fine-tuning learning rate. Every other `lerobot-train` flag is passed through
-and wins over these (`--seed`, `--batch_size`, `--dataset.root`, `--policy.push_to_hub` ...). The command
+no condition dropout, 8 noise draws per loaded sample, and the teacher's peak learning rate. Every other
+`lerobot-train` flag is passed through and wins over these (`--seed`, `--batch_size`, `--dataset.root`,
+`--policy.push_to_hub` ...). The command
 it runs is printed first, so the same run is one `lerobot-train` line too. Resume an interrupted
 distillation as any LeRobot run:
 
@@ -29,8 +30,12 @@ from pathlib import Path
 
 from lerobot_ddpm_head.distillation import TeacherError, read_teacher_config
 
-# Distillation starts from the teacher's weights: a fine-tuning rate, warmed up over the first tenth.
-STUDENT_LR = 3e-4
+# The teacher's own peak rate, warmed up over the first tenth (on the ring, 3e-4 left more chunks between
+# the routes after the same steps, 3e-3 did no better than 1e-3).
+STUDENT_LR = 1e-3
+# Noise draws x_T per loaded sample: each is one (x_T, Φ(x_T)) pair, and pairs, not loaded samples, are what
+# teach the student where Φ switches routes.
+STUDENT_NOISE_SAMPLES = 8
 DEFAULT_STEPS_FRACTION = 0.2  # of the teacher's training steps, when --steps is not given
 
 
@@ -65,6 +70,7 @@ def student_flags(teacher: str | Path, steps: int | None = None) -> list[str]:
         "--policy.guidance_scale=1.0",
         "--policy.condition_dropout_prob=0.0",
         f"--policy.optimizer_lr={STUDENT_LR}",
+        f"--policy.noise_samples_per_item={STUDENT_NOISE_SAMPLES}",
         f"--policy.scheduler_warmup_steps={max(1, steps // 10)}",
         f"--steps={steps}",
         f"--save_freq={steps}",

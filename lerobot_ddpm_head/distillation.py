@@ -6,7 +6,7 @@ network that reproduces Φ — not its average over x_T — reproduces that dist
 each x_T already decides which route its chunk takes. The student is trained on the teacher's own pairs
 (Luhman & Luhman 2021, "knowledge distillation" of a sampler), drawn fresh at every step:
 
-    x_T ~ N(0, I),   x_0* = Φ_teacher(x_T, c)                              (teacher DDIM-n, n = distill_teacher_steps)
+    x_T ~ N(0, I),   x_0* = Φ_teacher(x_T, c)                    (teacher DDIM-n, n = distill_teacher_steps, 5)
     one call:   x̂_0¹ = f_θ(x_T, T-1, c)                                   (the student's 1-step DDIM)
     two calls:  x_m  = DDIM step T-1 → m from (x_T, sg[x̂_0¹])            (m = the middle of the 2-step trailing grid)
                 x̂_0² = f_θ(x_m, m, c)

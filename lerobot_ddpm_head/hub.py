@@ -100,6 +100,12 @@ def model_card(
     ]
     if train:
         lines.append("| training | " + ", ".join(f"{k} {v}" for k, v in train.items() if v is not None) + " |")
+    if cfg.distill_teacher_path:
+        lines.append(
+            f"| distilled | a {cfg.num_inference_steps}-step student of `{cfg.distill_teacher_path}` (its DDIM-"
+            f"{cfg.distill_teacher_steps} end points), {cfg.distill_train_steps} distillation steps; samples with DDIM "
+            "in 1 or 2 steps only |"
+        )
     lines += ["", "## Evaluation", ""]
     if success is not None:
         lines.append(f"Success rate: **{success:.1f}%**" + (f" over {n_episodes} episodes" if n_episodes else "") + ".")
@@ -111,8 +117,17 @@ def model_card(
         "",
         "```bash",
         f"lerobot-eval --policy.path={repo}{env_flags} --eval.n_episodes=50",
-        "# sampler settings can be changed without retraining:",
-        f"lerobot-eval --policy.path={repo}{env_flags} --policy.noise_scheduler_type=DDIM --policy.num_inference_steps=5",
+        *(
+            [
+                "# a distilled student samples in one network call (the default) or two:",
+                f"lerobot-eval --policy.path={repo}{env_flags} --policy.num_inference_steps=2",
+            ]
+            if cfg.distill_teacher_path
+            else [
+                "# sampler settings can be changed without retraining:",
+                f"lerobot-eval --policy.path={repo}{env_flags} --policy.noise_scheduler_type=DDIM --policy.num_inference_steps=5",
+            ]
+        ),  # fmt: skip
         "```",
         "",
     ]

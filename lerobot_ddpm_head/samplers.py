@@ -35,13 +35,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import torch
 from torch import Tensor
 
 from lerobot_ddpm_head.enums import ConfigEnum
-from lerobot_ddpm_head.schedule import NoiseSchedule, PredictionType, split
+from lerobot_ddpm_head.schedule import NoiseSchedule, PredictionType
 
 Denoiser = Callable[[Tensor, Tensor], Tensor]
 
@@ -59,6 +59,119 @@ class StepFn(Protocol):
     ) -> Tensor: ...
 
 
+class AffineStep(NamedTuple):
+    """The constants of step i once the sampler setting is fixed: every step above is
+
+        x_{i-1} = alpha · u + beta · v + sigma · z
+
+    with (u, v) = (clamp(x̂_0), x_i) under a clip range, and without one the pair that needs no further tensor
+    op: (out, x_i) where x̂_0 and ε̂ are affine in (out, x_i) with O(1) weights (x_0- and v-prediction), and
+    (x̂_0, out) resp. (x̂_0, x_i) for DDIM resp. DDPM with ε-prediction, where x̂_0 = (x_i - s ε̂) / a carries
+    the 1/a ≈ 2500 of ᾱ ≈ 0 and is formed as :func:`~lerobot_ddpm_head.schedule.split` forms it.
+    a = sqrt(ᾱ_i), s = sqrt(1 - ᾱ_i) give x̂_0 from the model output; sigma = 0 means no noise.
+    All are Python floats computed in double precision, once per schedule and setting (:func:`ddim_steps`,
+    :func:`ddpm_steps`), so that a step costs 1 to 5 small tensor ops and no scalar arithmetic.
+    """
+
+    a: float
+    s: float
+    alpha: float
+    beta: float
+    sigma: float
+    v_is_output: bool  # v = out rather than x_i (DDIM, ε-prediction, no clip range)
+
+
+def ddim_steps(
+    schedule: NoiseSchedule, prediction_type: PredictionType, eta: float, clipped: bool
+) -> tuple[AffineStep, ...]:
+    """Every step of DDIM on `schedule` as an :class:`AffineStep`, index i = step i; cached on the schedule.
+
+    With q = sqrt(ᾱ'), c = sqrt(1 - ᾱ' - σ_i²) (eq. 12, 16), x_{i-1} = q x̂_0 + c ε̂ + σ_i z becomes
+      clamped x̂_0 (any type), or x_0-prediction: ε̂ = (x_i - a x̂_0) / s, so α = q - c a / s on x̂_0, β = c / s on x_i;
+      ε-prediction, no clip:   α = q on x̂_0 = (x_i - s ε̂) / a, β = c on ε̂ = out;
+      v-prediction, no clip:   x̂_0 = a x_i - s v, ε̂ = s x_i + a v, so α = c a - q s on v, β = q a + c s on x_i.
+    """
+
+    def build() -> tuple[AffineStep, ...]:
+        steps = []
+        for ab, ab_prev in zip(schedule.ab64, schedule.ab_prev64, strict=True):
+            a, s, q = math.sqrt(ab), math.sqrt(1.0 - ab), math.sqrt(ab_prev)
+            sigma2 = (eta**2) * (1.0 - ab_prev) / (1.0 - ab) * (1.0 - ab / ab_prev)  # eq. 16
+            c = math.sqrt(max(1.0 - ab_prev - sigma2, 0.0))  # the weight of ε̂, "direction pointing to x_t"
+            if clipped or prediction_type is PredictionType.SAMPLE:
+                alpha, beta = q - c * a / s, c / s
+            elif prediction_type is PredictionType.EPSILON:
+                alpha, beta = q, c
+            else:
+                alpha, beta = c * a - q * s, q * a + c * s
+            v_is_output = not clipped and prediction_type is PredictionType.EPSILON
+            steps.append(AffineStep(a, s, alpha, beta, math.sqrt(sigma2), v_is_output))
+        return tuple(steps)
+
+    return schedule.memo(("ddim", prediction_type, float(eta), clipped), build)
+
+
+def ddpm_steps(
+    schedule: NoiseSchedule, prediction_type: PredictionType, variance: DdpmVariance, clipped: bool
+) -> tuple[AffineStep, ...]:
+    """Every step of ancestral DDPM on `schedule` as an :class:`AffineStep`; cached on the schedule.
+
+    The posterior mean (DDPM eq. 7) is μ = k_0 x̂_0 + k_t x_i with k_0 = sqrt(ᾱ') β_i / (1 - ᾱ),
+    k_t = sqrt(1 - β_i) (1 - ᾱ') / (1 - ᾱ), β_i = 1 - ᾱ / ᾱ'; so α = k_0 on x̂_0 (clamped, x_0- or
+    ε-prediction) and β = k_t on x_i, and for v-prediction without a clip range, x̂_0 = a x_i - s v gives
+    α = -k_0 s on v, β = k_0 a + k_t on x_i. σ_i = sqrt(β_i) or sqrt(β̃_i), β̃_i = β_i (1 - ᾱ') / (1 - ᾱ);
+    σ_0 = 0 (no noise at the last step).
+    """
+
+    def build() -> tuple[AffineStep, ...]:
+        steps = []
+        for i, (ab, ab_prev) in enumerate(zip(schedule.ab64, schedule.ab_prev64, strict=True)):
+            a, s = math.sqrt(ab), math.sqrt(1.0 - ab)
+            beta_i = 1.0 - ab / ab_prev
+            k0 = math.sqrt(ab_prev) * beta_i / (1.0 - ab)
+            kt = math.sqrt(1.0 - beta_i) * (1.0 - ab_prev) / (1.0 - ab)
+            if not clipped and prediction_type is PredictionType.V_PREDICTION:
+                alpha, beta = -k0 * s, k0 * a + kt
+            else:
+                alpha, beta = k0, kt
+            var = beta_i if variance is DdpmVariance.BETA else max(beta_i * (1.0 - ab_prev) / (1.0 - ab), 1e-20)
+            steps.append(AffineStep(a, s, alpha, beta, math.sqrt(var) if i > 0 else 0.0, False))
+        return tuple(steps)
+
+    return schedule.memo(("ddpm", prediction_type, variance, clipped), build)
+
+
+def affine_step(
+    k: AffineStep,
+    x_t: Tensor,
+    model_output: Tensor,
+    noise: Tensor | None,
+    prediction_type: PredictionType,
+    clip_sample_range: float | None,
+) -> Tensor:
+    """x_{i-1} = α u + β v + σ z for the constants `k` of one step (see :class:`AffineStep`).
+
+    x̂_0 is formed only where it is needed (a clip range, or ε-prediction), and then exactly as
+    :func:`~lerobot_ddpm_head.schedule.split` forms it. No input is modified in place.
+    """
+    if clip_sample_range is not None:
+        if prediction_type is PredictionType.SAMPLE:
+            pred_x0 = model_output
+        elif prediction_type is PredictionType.EPSILON:
+            pred_x0 = (x_t - k.s * model_output) / k.a
+        else:
+            pred_x0 = k.a * x_t - k.s * model_output
+        u, v = pred_x0.clamp(-clip_sample_range, clip_sample_range), x_t
+    elif prediction_type is PredictionType.EPSILON:
+        u, v = (x_t - k.s * model_output) / k.a, model_output if k.v_is_output else x_t
+    else:
+        u, v = model_output, x_t
+    x_prev = torch.add(v * k.beta, u, alpha=k.alpha)
+    if k.sigma > 0 and noise is not None:
+        x_prev = torch.add(x_prev, noise, alpha=k.sigma)
+    return x_prev
+
+
 def ddpm_step(
     schedule: NoiseSchedule,
     i: int,
@@ -72,20 +185,10 @@ def ddpm_step(
 ) -> Tensor:
     """One ancestral step x_i -> x_{i-1}, a draw from p_θ(x_{i-1} | x_i) = q(x_{i-1} | x_i, x̂_0).
 
-    The posterior mean uses x̂_0 (clamped with a clip range) and x_i only; ε̂ is not needed."""
-    ab, ab_prev = schedule.ab64[i], schedule.ab_prev64[i]
-    beta = 1.0 - ab / ab_prev
-    pred_x0, _ = split(model_output, x_t, math.sqrt(ab), math.sqrt(1.0 - ab), prediction_type)
-    if clip_sample_range is not None:
-        pred_x0 = pred_x0.clamp(-clip_sample_range, clip_sample_range)
-    # posterior mean coefficients (DDPM eq. 7), in double precision
-    coef_x0 = math.sqrt(ab_prev) * beta / (1.0 - ab)
-    coef_xt = math.sqrt(1.0 - beta) * (1.0 - ab_prev) / (1.0 - ab)
-    mean = coef_x0 * pred_x0 + coef_xt * x_t
-    if i == 0 or noise is None:
-        return mean
-    var = beta if variance is DdpmVariance.BETA else max(beta * (1.0 - ab_prev) / (1.0 - ab), 1e-20)
-    return mean + math.sqrt(var) * noise
+    The posterior mean uses x̂_0 (clamped with a clip range) and x_i only; ε̂ is not needed. The coefficients
+    are those of :func:`ddpm_steps`, computed once per schedule."""
+    k = ddpm_steps(schedule, prediction_type, variance, clip_sample_range is not None)[i]
+    return affine_step(k, x_t, model_output, noise, prediction_type, clip_sample_range)
 
 
 def ddim_step(
@@ -103,20 +206,10 @@ def ddim_step(
 
     With a clip range, ε̂ is the one implied by the clamped x̂_0 (see the module docstring), which makes the
     step an affine function of (x̂_0, x_i): sqrt(ᾱ') x̂_0 + c (x_i - a x̂_0) / s = (sqrt(ᾱ') - c a / s) x̂_0 + (c / s) x_i.
+    The coefficients are those of :func:`ddim_steps`, computed once per schedule.
     """
-    ab, ab_prev = schedule.ab64[i], schedule.ab_prev64[i]
-    a, s = math.sqrt(ab), math.sqrt(1.0 - ab)
-    pred_x0, pred_eps = split(model_output, x_t, a, s, prediction_type)
-    sigma2 = (eta**2) * (1.0 - ab_prev) / (1.0 - ab) * (1.0 - ab / ab_prev)  # eq. 16
-    c = math.sqrt(max(1.0 - ab_prev - sigma2, 0.0))  # the weight of ε̂, "direction pointing to x_t"
-    if clip_sample_range is None:
-        x_prev = math.sqrt(ab_prev) * pred_x0 + c * pred_eps
-    else:
-        pred_x0 = pred_x0.clamp(-clip_sample_range, clip_sample_range)
-        x_prev = (math.sqrt(ab_prev) - c * a / s) * pred_x0 + (c / s) * x_t
-    if sigma2 > 0 and noise is not None:
-        x_prev = x_prev + math.sqrt(sigma2) * noise
-    return x_prev
+    k = ddim_steps(schedule, prediction_type, eta, clip_sample_range is not None)[i]
+    return affine_step(k, x_t, model_output, noise, prediction_type, clip_sample_range)
 
 
 def sample(
@@ -134,10 +227,9 @@ def sample(
     (DDIM with η = 0 needs none).
     """
     x = x_T
-    batch = x.shape[0]
+    timesteps = schedule.timesteps.view(-1, 1).expand(-1, x.shape[0]).unbind(0)  # step i: (B,), one op for all
     for i in range(len(schedule) - 1, -1, -1):
-        t = schedule.timesteps[i].expand(batch)
-        model_output = denoise(x, t)
+        model_output = denoise(x, timesteps[i])
         noise = None
         if stochastic and i > 0:
             noise = torch.randn(x.shape, generator=generator, device=x.device, dtype=x.dtype)
@@ -157,10 +249,10 @@ def ddpm_sample(
 ) -> Tensor:
     """Ancestral DDPM sampling over every step of `schedule` (respace it for fewer steps)."""
 
+    steps = ddpm_steps(schedule, prediction_type, variance, clip_sample_range is not None)
+
     def step(s: NoiseSchedule, i: int, x: Tensor, out: Tensor, z: Tensor | None) -> Tensor:
-        return ddpm_step(
-            s, i, x, out, z, prediction_type=prediction_type, variance=variance, clip_sample_range=clip_sample_range
-        )
+        return affine_step(steps[i], x, out, z, prediction_type, clip_sample_range)
 
     return sample(denoise, schedule, x_T, step, generator=generator, stochastic=True)
 
@@ -177,7 +269,9 @@ def ddim_sample(
 ) -> Tensor:
     """DDIM sampling over every step of `schedule`; deterministic given x_T when η = 0."""
 
+    steps = ddim_steps(schedule, prediction_type, eta, clip_sample_range is not None)
+
     def step(s: NoiseSchedule, i: int, x: Tensor, out: Tensor, z: Tensor | None) -> Tensor:
-        return ddim_step(s, i, x, out, z, prediction_type=prediction_type, eta=eta, clip_sample_range=clip_sample_range)
+        return affine_step(steps[i], x, out, z, prediction_type, clip_sample_range)
 
     return sample(denoise, schedule, x_T, step, generator=generator, stochastic=eta > 0)

@@ -20,6 +20,8 @@ Everything is built in float64 and stored as float32.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Hashable
+from typing import Any
 
 import torch
 from torch import Tensor, nn
@@ -173,6 +175,19 @@ class NoiseSchedule(nn.Module):
         self._alphas_cumprod64 = ab.cpu()
         self.ab64: list[float] = ab.tolist()
         self.ab_prev64: list[float] = ab_prev.tolist()
+        self._memo: dict[Hashable, Any] = {}
+
+    def memo(self, key: Hashable, build: Callable[[], Any]) -> Any:
+        """``build()``, computed once per `key` for this schedule and kept.
+
+        For values that are a pure function of ᾱ (and of `key`), such as a sampler's per-step coefficients
+        (:mod:`~lerobot_ddpm_head.samplers`): ᾱ never changes, so they never go stale. Keep tensors out of it
+        (they would not follow ``.to(device)``)."""
+        try:
+            return self._memo[key]
+        except KeyError:
+            value = self._memo[key] = build()
+            return value
 
     # ------------------------------------------------------------------ construction
     @classmethod

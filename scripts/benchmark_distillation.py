@@ -148,7 +148,7 @@ def report(runs: list[tuple[Run, Run]], n_chunks: int, out: Path, command: str) 
             rows.append(row)
         if task == RING:
             ring_picture = m["chunks"]
-        for teacher, student, _, t_train, s_train in seeds:
+        for teacher, _, _, t_train, s_train in seeds:
             rows.append(
                 {
                     "task": task,

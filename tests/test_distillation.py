@@ -192,6 +192,8 @@ def test_distil_eval_reload_and_resume_through_the_commands(ring_teacher, tmp_pa
     obs = {"observation.state": torch.randn(3, 2, 4), "observation.environment_state": torch.randn(3, 2, 2)}
     noise = torch.randn(3, student.config.horizon, 2)
     assert torch.equal(student.predict_action_chunk(obs, noise=noise), again.predict_action_chunk(obs, noise=noise))
+    card = str(student.generate_model_card("local/ring", "ddpm_head", "apache-2.0", None))
+    assert f"a 1-step student of `{ring_teacher.resolve()}`" in card and "6 distillation steps" in card
 
     # an interrupted distillation (only its step-3 checkpoint left) resumes to the same student, bit for bit
     ref = load_file(str(ckpt / "model.safetensors"))
