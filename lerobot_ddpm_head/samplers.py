@@ -16,6 +16,11 @@ Inside one step, with i the step index, ᾱ = ᾱ_i, ᾱ' = ᾱ_{i-1} (1 for i =
 
 No noise is added at the last step (i = 0).
 
+Once the setting is fixed (prediction type, η or variance, clip range or none), both steps are
+x_{i-1} = α_i u + β_i w + σ_i z for a pair (u, w) that the setting picks, (clamp(x̂_0), x_i) for instance; α_i,
+β_i, σ_i are computed in double precision once per schedule and setting (:class:`AffineStep`), so that a
+step is a few small tensor ops and no per-step scalar arithmetic.
+
 ``clip_sample``: x̂_0 is clamped to [-r, r] (r = clip_sample_range) before it is used, and DDIM's ε̂ is then
 the one the clamped x̂_0 implies, ε̂ = (x_i - sqrt(ᾱ) x̂_0) / sqrt(1 - ᾱ) (improved-diffusion's choice), so
 that (x̂_0, ε̂) still explain x_i = sqrt(ᾱ) x̂_0 + sqrt(1 - ᾱ) ε̂ and the step stays on the DDIM path of
@@ -62,15 +67,16 @@ class StepFn(Protocol):
 class AffineStep(NamedTuple):
     """The constants of step i once the sampler setting is fixed: every step above is
 
-        x_{i-1} = alpha · u + beta · v + sigma · z
+        x_{i-1} = alpha · u + beta · w + sigma · z
 
-    with (u, v) = (clamp(x̂_0), x_i) under a clip range, and without one the pair that needs no further tensor
-    op: (out, x_i) where x̂_0 and ε̂ are affine in (out, x_i) with O(1) weights (x_0- and v-prediction), and
-    (x̂_0, out) resp. (x̂_0, x_i) for DDIM resp. DDPM with ε-prediction, where x̂_0 = (x_i - s ε̂) / a carries
-    the 1/a ≈ 2500 of ᾱ ≈ 0 and is formed as :func:`~lerobot_ddpm_head.schedule.split` forms it.
-    a = sqrt(ᾱ_i), s = sqrt(1 - ᾱ_i) give x̂_0 from the model output; sigma = 0 means no noise.
+    with (u, w) = (clamp(x̂_0), x_i) under a clip range. Without one, (u, w) = (out, x_i) for x_0- and
+    v-prediction, where x̂_0 and ε̂ are affine in (out, x_i) with weights of order 1; for ε-prediction
+    (x̂_0, out) (DDIM) or (x̂_0, x_i) (DDPM), with x̂_0 = (x_i - s ε̂) / a formed as
+    :func:`~lerobot_ddpm_head.schedule.split` forms it: folding its 1/a (≈ 2500 where ᾱ ≈ 0) into the weights
+    would round differently. a = sqrt(ᾱ_i), s = sqrt(1 - ᾱ_i); sigma = 0 means no noise.
     All are Python floats computed in double precision, once per schedule and setting (:func:`ddim_steps`,
-    :func:`ddpm_steps`), so that a step costs 1 to 5 small tensor ops and no scalar arithmetic.
+    :func:`ddpm_steps`): a step is 2 tensor ops (x_0- or v-prediction without a clip range; 3 with one, the
+    clamp) to 6 (ε- or v-prediction with a clip range, which form x̂_0 first), plus 1 for the noise.
     """
 
     a: float
@@ -78,7 +84,7 @@ class AffineStep(NamedTuple):
     alpha: float
     beta: float
     sigma: float
-    v_is_output: bool  # v = out rather than x_i (DDIM, ε-prediction, no clip range)
+    w_is_output: bool  # w = out rather than x_i (DDIM, ε-prediction, no clip range)
 
 
 def ddim_steps(
@@ -104,8 +110,8 @@ def ddim_steps(
                 alpha, beta = q, c
             else:
                 alpha, beta = c * a - q * s, q * a + c * s
-            v_is_output = not clipped and prediction_type is PredictionType.EPSILON
-            steps.append(AffineStep(a, s, alpha, beta, math.sqrt(sigma2), v_is_output))
+            w_is_output = not clipped and prediction_type is PredictionType.EPSILON
+            steps.append(AffineStep(a, s, alpha, beta, math.sqrt(sigma2), w_is_output))
         return tuple(steps)
 
     return schedule.memo(("ddim", prediction_type, float(eta), clipped), build)
@@ -149,7 +155,7 @@ def affine_step(
     prediction_type: PredictionType,
     clip_sample_range: float | None,
 ) -> Tensor:
-    """x_{i-1} = α u + β v + σ z for the constants `k` of one step (see :class:`AffineStep`).
+    """x_{i-1} = α u + β w + σ z for the constants `k` of one step (see :class:`AffineStep`).
 
     x̂_0 is formed only where it is needed (a clip range, or ε-prediction), and then exactly as
     :func:`~lerobot_ddpm_head.schedule.split` forms it. No input is modified in place.
@@ -161,12 +167,12 @@ def affine_step(
             pred_x0 = (x_t - k.s * model_output) / k.a
         else:
             pred_x0 = k.a * x_t - k.s * model_output
-        u, v = pred_x0.clamp(-clip_sample_range, clip_sample_range), x_t
+        u, w = pred_x0.clamp(-clip_sample_range, clip_sample_range), x_t
     elif prediction_type is PredictionType.EPSILON:
-        u, v = (x_t - k.s * model_output) / k.a, model_output if k.v_is_output else x_t
+        u, w = (x_t - k.s * model_output) / k.a, model_output if k.w_is_output else x_t
     else:
-        u, v = model_output, x_t
-    x_prev = torch.add(v * k.beta, u, alpha=k.alpha)
+        u, w = model_output, x_t
+    x_prev = torch.add(w * k.beta, u, alpha=k.alpha)
     if k.sigma > 0 and noise is not None:
         x_prev = torch.add(x_prev, noise, alpha=k.sigma)
     return x_prev

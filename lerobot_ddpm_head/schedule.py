@@ -183,10 +183,11 @@ class NoiseSchedule(nn.Module):
         For values that are a pure function of ᾱ (and of `key`), such as a sampler's per-step coefficients
         (:mod:`~lerobot_ddpm_head.samplers`): ᾱ never changes, so they never go stale. Keep tensors out of it
         (they would not follow ``.to(device)``)."""
+        memo = self.__dict__.setdefault("_memo", {})  # (also on a schedule unpickled from before it existed)
         try:
-            return self._memo[key]
+            return memo[key]
         except KeyError:
-            value = self._memo[key] = build()
+            value = memo[key] = build()
             return value
 
     # ------------------------------------------------------------------ construction

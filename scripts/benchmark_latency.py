@@ -7,6 +7,13 @@ ratio = chunk latency / (steps × one denoiser call), which is 1 when the sample
 
     python scripts/benchmark_latency.py                 # writes benchmarks/latency.json and .png
     python scripts/benchmark_latency.py --quick         # fewer calls, skips LeRobot's 250M-parameter default
+    python scripts/benchmark_latency.py --sampler-only  # only the sampler table below; writes nothing
+
+The sampler table (the default MLP head, DDIM-10, -2, -1) splits a chunk into its parts, each the median over
+--rounds rounds, chunk and call measured back to back in each round so that a loaded machine shifts both:
+chunk, one denoiser call, ratio = chunk / (steps × call), the once-a-chunk conditioning (observation encoder
+and every step's FiLM, `denoiser.prepare`), and the sampler's own update per step (the DDIM loop with a
+denoiser that returns a fixed tensor, so that only the step's tensor ops and the loop remain).
 
 The observation/action sizes are the ring maze's (state 4, goal 2, action 2); no dataset is needed.
 
@@ -209,6 +216,41 @@ def conditioning_ms(policy, calls, warmup) -> float:
         return median_ms(fn, calls, warmup)
 
 
+def sampler_rows(rounds: int, calls: int, warmup: int) -> list[dict]:
+    """The default MLP head at DDIM-10, -2, -1: chunk, one call, their ratio, conditioning and the DDIM update."""
+    from lerobot_ddpm_head.samplers import ddim_sample
+
+    rows = []
+    for steps in (10, 2, 1):
+        policy = make_ours(num_inference_steps=steps)
+        model = policy.inference_model
+        schedule = model.inference_schedule()
+        clip = policy.config.clip_sample_range if policy.config.clip_sample else None
+        out, x_T = torch.randn(1, policy.config.horizon, 2), torch.randn(1, policy.config.horizon, 2)
+
+        def update_only(s=schedule, m=model, c=clip, out=out, x_T=x_T):
+            ddim_sample(lambda x, t: out, s, x_T, prediction_type=m.prediction_type, eta=0.0, clip_sample_range=c)
+
+        parts = {"chunk": [], "call": [], "ratio": [], "cond": [], "update": []}
+        for _ in range(rounds):
+            ms = chunk_ms(policy, calls, warmup)
+            call = denoiser_call_ms(policy, calls * 2, warmup)
+            parts["chunk"].append(ms)
+            parts["call"].append(call)
+            parts["ratio"].append(ms / (steps * call))
+            parts["cond"].append(conditioning_ms(policy, calls, warmup))
+            with torch.inference_mode():
+                parts["update"].append(median_ms(update_only, calls * 2, warmup) / steps)
+        m = {k: statistics.median(v) for k, v in parts.items()}
+        row = {"sampler": "DDIM", "steps": steps, "chunk_ms": round(m["chunk"], 3), "denoiser_call_ms": round(m["call"], 4),
+               "chunk_over_steps_x_call": round(m["ratio"], 3), "conditioning_ms": round(m["cond"], 3),
+               "sampler_update_per_step_ms": round(m["update"], 4), "rounds": rounds}  # fmt: skip
+        rows.append(row)
+        print(f"  ddpm_head default (MLP), DDIM-{steps:<2}  chunk {m['chunk']:6.3f} ms   call {m['call']:6.4f} ms   "
+              f"ratio {m['ratio']:5.3f}   conditioning {m['cond']:6.3f} ms   DDIM update {m['update']:6.4f} ms/step", flush=True)  # fmt: skip
+    return rows
+
+
 def n_params(policy) -> int:
     model = policy.model if hasattr(policy, "model") else policy.diffusion
     return sum(p.numel() for p in model.parameters())
@@ -219,10 +261,20 @@ def main(argv=None) -> int:
     p.add_argument("--calls", type=int, default=50)
     p.add_argument("--warmup", type=int, default=5)
     p.add_argument("--quick", action="store_true", help="10 calls; skip LeRobot diffusion's default 250M U-Net")
+    p.add_argument("--sampler-only", action="store_true", help="print the sampler table only, write nothing")
+    p.add_argument("--rounds", type=int, default=5, help="rounds of the sampler table (medians over them)")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "latency.json")
     args = p.parse_args(argv)
     calls, warmup = (10, 2) if args.quick else (args.calls, args.warmup)
     torch.manual_seed(0)
+    # sub-millisecond parts need more calls than a chunk of LeRobot's U-Net: 100 per round at least
+    sampler_calls = max(calls, 100)
+    if args.sampler_only:
+        print(
+            f"torch {torch.__version__}, {torch.get_num_threads()} threads, {platform.processor() or platform.machine()}"
+        )
+        sampler_rows(args.rounds, sampler_calls, warmup)
+        return 0
     rows = []
 
     def add(name, policy, sampler, steps, note="", n_calls=calls):
@@ -231,7 +283,8 @@ def main(argv=None) -> int:
         cond = conditioning_ms(policy, n_calls, warmup)
         row = {"policy": name, "sampler": sampler, "steps": steps, "chunk_ms": round(ms, 3), "denoiser_call_ms": round(call, 4),
                "chunk_over_steps_x_call": round(ms / (steps * call), 3), "conditioning_ms": round(cond, 3),
-               # what the sampler loop itself adds per step: chunk − conditioning − steps × call, over steps
+               # chunk − conditioning − steps × call, over steps: the sampler loop plus the policy's own per-chunk
+               # work (input checks, x_T) spread over the steps; the sampler table below isolates the update
                "sampler_overhead_per_step_ms": round((ms - cond - steps * call) / steps, 4),
                "params": n_params(policy), "note": note}  # fmt: skip
         rows.append(row)
@@ -270,6 +323,9 @@ def main(argv=None) -> int:
     with_images = image_rows(calls, warmup)
     print("image encoders, training cost (whole policy step, no data loading) and inference cost:")
     encoder_costs = encoder_training_costs(2 if args.quick else 3)
+
+    print("the sampler's share of a chunk (default MLP head):")
+    sampler = sampler_rows(args.rounds, sampler_calls, warmup)
 
     # the sampler axis of the default head
     axis = []
@@ -312,6 +368,7 @@ def main(argv=None) -> int:
         "with_images": with_images,
         "encoder_costs": encoder_costs,
         "sampler_axis": axis,
+        "sampler_overhead": sampler,
         "ratio_same_size": ratios,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)

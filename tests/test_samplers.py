@@ -5,7 +5,15 @@ import math
 import pytest
 import torch
 
-from lerobot_ddpm_head.samplers import DdpmVariance, ddim_sample, ddim_step, ddpm_sample, ddpm_step
+from lerobot_ddpm_head.samplers import (
+    DdpmVariance,
+    ddim_sample,
+    ddim_step,
+    ddim_steps,
+    ddpm_sample,
+    ddpm_step,
+    ddpm_steps,
+)
 from lerobot_ddpm_head.schedule import NoiseSchedule, PredictionType, TimestepSpacing, spaced_timesteps, split
 
 diffusers = pytest.importorskip("diffusers")
@@ -251,3 +259,149 @@ def test_clip_sample_bounds_the_final_sample():
     assert float(x.abs().max()) <= 1.0 + 1e-6
     x = ddim_sample(far, sched, torch.randn(4, 3), clip_sample_range=None)
     assert float(x.abs().max()) > 1.0
+
+
+# ---------------------------------------------------------------------- the fast steps against the equations
+# A straightforward implementation of each step, as the papers write it: x̂_0 and ε̂ from `split`, the clamp,
+# then DDIM eq. 12 (with ε̂ recomputed from the clamped x̂_0) or the DDPM posterior (eq. 7) plus σ z.
+
+
+def _reference_ddim_step(sched, i, x, out, z, ptype, eta, clip):
+    ab, ab_prev = sched.ab64[i], sched.ab_prev64[i]
+    a, s = math.sqrt(ab), math.sqrt(1 - ab)
+    x0, eps = split(out, x, a, s, ptype)
+    if clip is not None:
+        x0 = x0.clamp(-clip, clip)
+        eps = (x - a * x0) / s
+    sigma2 = eta**2 * (1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev)
+    x_prev = math.sqrt(ab_prev) * x0 + math.sqrt(max(1 - ab_prev - sigma2, 0)) * eps
+    return x_prev + math.sqrt(sigma2) * z if sigma2 > 0 and z is not None else x_prev
+
+
+def _reference_ddpm_step(sched, i, x, out, z, ptype, variance, clip):
+    ab, ab_prev = sched.ab64[i], sched.ab_prev64[i]
+    beta = 1 - ab / ab_prev
+    x0, _ = split(out, x, math.sqrt(ab), math.sqrt(1 - ab), ptype)
+    if clip is not None:
+        x0 = x0.clamp(-clip, clip)
+    mean = math.sqrt(ab_prev) * beta / (1 - ab) * x0 + math.sqrt(1 - beta) * (1 - ab_prev) / (1 - ab) * x
+    if i == 0 or z is None:
+        return mean
+    var = beta if variance is DdpmVariance.BETA else max(beta * (1 - ab_prev) / (1 - ab), 1e-20)
+    return mean + math.sqrt(var) * z
+
+
+SETTINGS = [("ddim", eta) for eta in (0.0, 0.5, 1.0)] + [("ddpm", v) for v in DdpmVariance]
+SCHEDULES = [("linear", 100, "leading"), ("squaredcos_cap_v2", 10, "trailing"), ("squaredcos_cap_v2", 7, "leading"),
+             ("squaredcos_cap_v2", 2, "trailing"), ("sigmoid", 1, "trailing")]  # fmt: skip
+
+
+def _fast_and_reference(kind, knob, ptype, clip):
+    """(the step under test, the reference step) for DDIM with η = knob or DDPM with variance = knob."""
+    if kind == "ddim":
+
+        def fast(sc, i, x, out, z):
+            return ddim_step(sc, i, x, out, z, prediction_type=ptype, eta=knob, clip_sample_range=clip)
+
+        def ref(sc, i, x, out, z):
+            return _reference_ddim_step(sc, i, x, out, z, ptype, knob, clip)
+
+    else:
+
+        def fast(sc, i, x, out, z):
+            return ddpm_step(sc, i, x, out, z, prediction_type=ptype, variance=knob, clip_sample_range=clip)
+
+        def ref(sc, i, x, out, z):
+            return _reference_ddpm_step(sc, i, x, out, z, ptype, knob, clip)
+
+    return fast, ref
+
+
+def _f64(t):
+    return None if t is None else t.double()
+
+
+@pytest.mark.parametrize("kind,knob", SETTINGS)
+@pytest.mark.parametrize("ptype", list(PredictionType))
+@pytest.mark.parametrize("clip", [None, 1.0])
+def test_every_fast_step_equals_the_reference_equations(kind, knob, ptype, clip):
+    """Every step of every schedule, from random (x_i, out, z), with the noise given and not.
+
+    float64: equal to 1e-12. float32: within 1e-6 of the exact step (the reference in float64 on the same
+    inputs); for ε-prediction within 1e-6 of the float32 reference instead, since there x̂_0 = (x_i - s ε̂) / a
+    loses up to ~1e-5 to float32 rounding at small ᾱ in either implementation (both form it the same way).
+    """
+    fast, ref = _fast_and_reference(kind, knob, ptype, clip)
+    g = torch.Generator().manual_seed(0)
+    for beta_schedule, n, spacing in SCHEDULES:
+        sched = NoiseSchedule.make(beta_schedule, T).for_inference(n, spacing)
+        for i in range(n):
+            x, out, z = (torch.randn((8, 16, 2), generator=g) for _ in range(3))
+            out = 2 * out  # so that the clamp bites somewhere
+            for noise in (z, None):
+                x_in, out_in = x.clone(), out.clone()
+                got = fast(sched, i, x, out, noise)
+                assert torch.equal(x, x_in) and torch.equal(out, out_in)  # inputs untouched
+                exact = ref(sched, i, x.double(), out.double(), _f64(noise))
+                torch.testing.assert_close(
+                    fast(sched, i, x.double(), out.double(), _f64(noise)), exact, rtol=1e-12, atol=1e-12
+                )
+                if ptype is PredictionType.EPSILON:
+                    torch.testing.assert_close(got, ref(sched, i, x, out, noise), rtol=1e-6, atol=1e-6)
+                else:
+                    torch.testing.assert_close(got.double(), exact, rtol=1e-6, atol=1e-6)
+
+
+def _reference_sample(ref, sched, denoise, x_T, generator, stochastic, noise_dtype=None):
+    x = x_T
+    for i in range(len(sched) - 1, -1, -1):
+        out = denoise(x, sched.timesteps[i].expand(x.shape[0]))
+        z = None
+        if stochastic and i > 0:
+            z = torch.randn(x.shape, generator=generator, dtype=noise_dtype or x.dtype).to(x.dtype)
+        x = ref(sched, i, x, out, z)
+    return x
+
+
+@pytest.mark.parametrize("kind,knob", SETTINGS)
+@pytest.mark.parametrize("ptype", list(PredictionType))
+@pytest.mark.parametrize("clip", [None, 1.0])
+def test_fast_samplers_equal_the_reference_loop(kind, knob, ptype, clip):
+    """Whole chains through a fixed nonlinear denoiser, with the same noise draws. float64: equal to 1e-10.
+    float32: within 5e-5 of the float64 chain; over up to 100 steps the float32 rounding of each step is
+    carried and amplified, which leaves both this and the textbook reference in float32 ~1e-5 off it."""
+    W = torch.randn(32, 32, generator=torch.Generator().manual_seed(3), dtype=torch.float64) / 4
+
+    def denoise(x, t):
+        return 2 * torch.tanh(x.flatten(1) @ W.to(x.dtype)).view_as(x) * (1 + t.to(x.dtype)[:, None, None] / T)
+
+    def fast_sample(sched, x_T):
+        g = torch.Generator().manual_seed(1)
+        if kind == "ddim":
+            return ddim_sample(
+                denoise, sched, x_T, prediction_type=ptype, eta=knob, clip_sample_range=clip, generator=g
+            )
+        return ddpm_sample(
+            denoise, sched, x_T, prediction_type=ptype, variance=knob, clip_sample_range=clip, generator=g
+        )
+
+    _, ref = _fast_and_reference(kind, knob, ptype, clip)
+    stochastic = kind == "ddpm" or knob > 0
+    for beta_schedule, n, spacing in SCHEDULES:
+        sched = NoiseSchedule.make(beta_schedule, T).for_inference(n, spacing)
+        x_T = torch.randn((4, 16, 2), generator=torch.Generator().manual_seed(0))
+        expected = _reference_sample(ref, sched, denoise, x_T.double(), torch.Generator().manual_seed(1), stochastic)
+        torch.testing.assert_close(fast_sample(sched, x_T.double()), expected, rtol=1e-10, atol=1e-10)
+        exact = _reference_sample(
+            ref, sched, denoise, x_T.double(), torch.Generator().manual_seed(1), stochastic, torch.float32
+        )  # float32 draws, as the float32 chain makes them
+        torch.testing.assert_close(fast_sample(sched, x_T).double(), exact, rtol=5e-5, atol=5e-5)
+
+
+def test_step_coefficients_are_computed_once_per_schedule_and_setting():
+    sched = NoiseSchedule.make("squaredcos_cap_v2", T).for_inference(10, "trailing")
+    first = ddim_steps(sched, PredictionType.SAMPLE, 0.0, True)
+    assert ddim_steps(sched, PredictionType.SAMPLE, 0.0, True) is first
+    assert ddim_steps(sched, PredictionType.SAMPLE, 0.5, True) is not first
+    assert ddpm_steps(sched, PredictionType.SAMPLE, DdpmVariance.BETA, True) is not first
+    assert len(first) == len(sched) and first[0].sigma == 0.0  # no noise into the last step
