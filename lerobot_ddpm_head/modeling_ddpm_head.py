@@ -325,13 +325,12 @@ class DdpmHeadPolicy(PreTrainedPolicy):
             k for k in (OBS_STATE, OBS_ENV_STATE, *config.image_features) if k in (config.input_features or {})
         ]
         # A distilled student: its teacher (a frozen DdpmHeadModel, not a submodule, so never in the state dict)
-        # is loaded on the first training step. A fresh student (not loaded from a checkpoint of its own) starts
-        # from the teacher's EMA weights.
+        # is loaded on the first training step, and a student not yet trained starts from the teacher's EMA
+        # weights then. Only a student about to be trained reads the teacher here (its network must be the
+        # teacher's): a trained one loads and samples without it, on any machine (e.g. from the Hub).
         self._teacher: list[DdpmHeadModel] = []
-        if config.is_distilled_student:
+        if config.is_distilled_student and config.distill_train_steps == 0 and config.pretrained_path is None:
             distillation.check_student_matches(config, distillation.read_teacher_config(config.distill_teacher_path))
-            if config.pretrained_path is None:
-                self._init_from_teacher()
         self.reset()
 
     # ------------------------------------------------------------------ LeRobot hooks
@@ -408,9 +407,16 @@ class DdpmHeadPolicy(PreTrainedPolicy):
 
     # ------------------------------------------------------------------ distillation
     def teacher(self) -> DdpmHeadModel:
-        """The frozen teacher of a distilled student, loaded once, on this policy's device."""
+        """The frozen teacher of a distilled student, loaded once, on this policy's device.
+
+        Loading it for a student that has not been trained yet (`distill_train_steps` == 0) also sets the
+        student's weights, online and EMA, to the teacher's EMA weights, in place: an optimiser built on them
+        keeps its references.
+        """
         if not self._teacher:
             self._teacher.append(distillation.load_teacher(self.config))
+            if self.config.distill_train_steps == 0:
+                self._init_from_teacher()
         teacher = self._teacher[0]
         if teacher.null_cond.device != self.model.null_cond.device:
             teacher.to(self.model.null_cond.device)

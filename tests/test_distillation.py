@@ -97,8 +97,9 @@ def test_the_undistilled_teacher_averages_the_modes_in_one_step(toy_teacher):
 def test_the_student_starts_as_the_teacher_and_samples_both_modes_in_one_and_two_calls(toy_teacher):
     student = toy_student(toy_teacher)
     teacher = DdpmHeadPolicy.from_pretrained(toy_teacher)
-    for name, p in student.model.state_dict().items():  # initialised from the teacher's EMA weights
-        assert torch.equal(p, teacher.ema_model.state_dict()[name]), name
+    student.train().forward(two_mode_batch(8, torch.Generator().manual_seed(2)))  # the first loss loads the teacher
+    for name, p in {**student.model.state_dict(), **student.ema_model.state_dict()}.items():
+        assert torch.equal(p, teacher.ema_model.state_dict()[name]), name  # both start as the teacher's EMA weights
     fit(student, 300, 1e-3, seed=1)
     assert student.config.distill_train_steps == 300
     assert not any(k.startswith("_teacher") or "teacher" in k for k in student.state_dict())  # only the student
@@ -185,8 +186,14 @@ def test_distil_eval_reload_and_resume_through_the_commands(ring_teacher, tmp_pa
     )  # fmt: skip
     assert bad.returncode != 0 and "`num_inference_steps`=10: this policy is a student" in bad.stderr
 
-    # save/load: the same actions from the same noise
+    # save/load: the same actions from the same noise; a trained student needs no teacher to load and act
     student = DdpmHeadPolicy.from_pretrained(ckpt)
+    moved = tmp_path / "elsewhere"
+    shutil.copytree(ckpt, moved)
+    (moved / "config.json").write_text(json.dumps({**cfg, "distill_teacher_path": "/machine/that/trained/it"}))
+    assert DdpmHeadPolicy.from_pretrained(moved).predict_action_chunk(
+        {"observation.state": torch.zeros(1, 2, 4), "observation.environment_state": torch.zeros(1, 2, 2)}
+    ).shape == (1, student.config.n_action_steps, 2)
     student.save_pretrained(tmp_path / "copy")
     again = DdpmHeadPolicy.from_pretrained(tmp_path / "copy")
     obs = {"observation.state": torch.randn(3, 2, 4), "observation.environment_state": torch.randn(3, 2, 2)}
