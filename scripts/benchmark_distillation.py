@@ -130,6 +130,10 @@ def report(runs: list[tuple[Run, Run]], n_chunks: int, out: Path, command: str) 
     for task, seeds in by_task.items():
         first_teacher, first_student = seeds[0][0], seeds[0][1]
         m = measure(first_teacher, first_student, n_chunks)  # latency: the first seed's checkpoints, one process
+        # the ring's start chunks for every seed (the picture: the first seed's)
+        start_tables = (
+            [m["routes"]] + [measure(t, s, n_chunks)["routes"] for t, s, *_ in seeds[1:]] if task == RING else []
+        )
         names = list(m["latency_ms"])
         for name in names:
             successes = [ev[name]["success"] for _, _, ev, _, _ in seeds if name in ev]
@@ -145,6 +149,7 @@ def report(runs: list[tuple[Run, Run]], n_chunks: int, out: Path, command: str) 
                 routes = [ev[name].get("routes") for _, _, ev, _, _ in seeds if name in ev]
                 row["episode_routes_LR"] = [[r["left"], r["right"]] for r in routes if r]
                 row["start_chunks"] = m["routes"][name]
+                row["start_chunks_per_seed"] = [t[name] for t in start_tables]
             rows.append(row)
         if task == RING:
             ring_picture = m["chunks"]
@@ -161,6 +166,7 @@ def report(runs: list[tuple[Run, Run]], n_chunks: int, out: Path, command: str) 
                 }
             )
     plt = _plt()
+    out.parent.mkdir(parents=True, exist_ok=True)
     for task in by_task:
         task_rows = [r for r in rows if r["task"] == task and "chunk_ms" in r]
         fig, ax = plt.subplots(figsize=(5.2, 3.6))
@@ -208,7 +214,7 @@ def report(runs: list[tuple[Run, Run]], n_chunks: int, out: Path, command: str) 
 
 
 def markdown(rows: list[dict]) -> str:
-    lines = ["| task | sampler | success (mean; per seed) | chunk ms | ring start: L/R/between, std Σx | ring episodes L/R |",
+    lines = ["| task | sampler | success (mean; per seed) | chunk ms | ring start, per seed: L/R/between, std Σx | ring episodes L/R |",
              "|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
         if "chunk_ms" not in r:
@@ -216,9 +222,11 @@ def markdown(rows: list[dict]) -> str:
         per_seed = "/".join(f"{100 * x:.0f}" for x in r["success_per_seed"])
         success = f"{100 * r['success_mean']:.0f} % ({per_seed})" if r["success_mean"] is not None else ""
         start = ""
-        if "start_chunks" in r:
-            s = r["start_chunks"]
-            start = f"{100 * s['left']:.0f}/{100 * s['right']:.0f}/{100 * s['between']:.0f} %, {s['std_sum_x']:.1f}"
+        if "start_chunks_per_seed" in r:
+            start = "; ".join(
+                f"{100 * s['left']:.0f}/{100 * s['right']:.0f}/{100 * s['between']:.0f} %, {s['std_sum_x']:.1f}"
+                for s in r["start_chunks_per_seed"]
+            )
         episodes = ", ".join(f"{a}/{b}" for a, b in r.get("episode_routes_LR", []))
         lines.append(f"| {r['task']} | {r['sampler']} | {success} | {r['chunk_ms']:.2f} | {start} | {episodes} |")
     lines += [
