@@ -39,6 +39,14 @@ STUDENT_NOISE_SAMPLES = 8
 DEFAULT_STEPS_FRACTION = 0.2  # of the teacher's training steps, when --steps is not given
 
 
+def _default(name: str):
+    """A DdpmHeadConfig field's default: the teacher's saved config holds every field, the distillation ones
+    included (at their values when it was trained), so the student's must be given explicitly."""
+    from lerobot_ddpm_head.configuration_ddpm_head import DdpmHeadConfig
+
+    return DdpmHeadConfig.__dataclass_fields__[name].default
+
+
 def student_flags(teacher: str | Path, steps: int | None = None) -> list[str]:
     """The `lerobot-train` arguments that distil `teacher` (a pretrained_model folder) for `steps` steps.
 
@@ -61,6 +69,7 @@ def student_flags(teacher: str | Path, steps: int | None = None) -> list[str]:
     return [
         f"--config_path={train_config}",
         f"--policy.distill_teacher_path={folder}",
+        f"--policy.distill_teacher_steps={_default('distill_teacher_steps')}",
         "--policy.distill_train_steps=0",
         "--policy.prediction_type=sample",
         "--policy.noise_scheduler_type=DDIM",

@@ -153,6 +153,7 @@ def ring_teacher(tmp_path_factory) -> Path:
         "--save_freq=4", "--num_workers=0", "--policy.device=cpu", "--policy.push_to_hub=false",
         "--policy.mlp_hidden_dim=32", "--policy.mlp_num_blocks=1", "--policy.diffusion_step_embed_dim=16",
         "--policy.noise_samples_per_item=1", "--env_eval_freq=1000000", f"--output_dir={tmp / 'train'}",
+        "--policy.distill_teacher_steps=7",  # a teacher's saved config holds every field: the student must not inherit it
     )  # fmt: skip
     return tmp / "train" / "checkpoints" / "last" / "pretrained_model"
 
@@ -170,6 +171,7 @@ def test_distil_eval_reload_and_resume_through_the_commands(ring_teacher, tmp_pa
     cfg = json.loads((ckpt / "config.json").read_text())
     assert cfg["distill_teacher_path"] == str(ring_teacher.resolve())
     assert cfg["distill_train_steps"] == 6 and cfg["num_inference_steps"] == 1 and cfg["prediction_type"] == "sample"
+    assert cfg["distill_teacher_steps"] == 5  # the default, not whatever the teacher's saved config held
     assert not any("teacher" in k for k in load_file(str(ckpt / "model.safetensors")))
 
     # lerobot-eval loads the student like any checkpoint, at one and at two steps; ten steps are refused
