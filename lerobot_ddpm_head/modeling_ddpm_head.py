@@ -27,7 +27,6 @@ Only this module knows about batches, queues and normalisation; the maths lives 
 import copy
 from collections import deque
 from collections.abc import Callable
-from pathlib import Path
 
 import torch
 import torch.nn.functional as F  # noqa: N812
@@ -424,19 +423,11 @@ class DdpmHeadPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def _init_from_teacher(self) -> None:
-        """Both the trained network and its EMA twin start as the teacher's EMA weights."""
-        from safetensors.torch import load_file
-
-        loaded = load_file(str(Path(self.config.distill_teacher_path) / "model.safetensors"))
-        ema = {k.removeprefix("ema_model."): v for k, v in loaded.items() if k.startswith("ema_model.")}
-        if not ema:
-            raise distillation.TeacherError(
-                f"teacher {self.config.distill_teacher_path} has no EMA weights in model.safetensors; distil from a "
-                "checkpoint trained with use_ema=true."
-            )
-        self.model.load_state_dict(ema, strict=True)
+        """Both the trained network and its EMA twin start as the teacher's EMA weights (copied in place)."""
+        weights = self._teacher[0].state_dict()
+        self.model.load_state_dict(weights, strict=True)
         if self.ema_model is not None:
-            self.ema_model.load_state_dict(ema, strict=True)
+            self.ema_model.load_state_dict(weights, strict=True)
 
     def _training_generator(self) -> torch.Generator:
         """The generator of the training noise, restored from `train_rng_state` on first use.
