@@ -1,7 +1,7 @@
 """`ddpm-head-distill --teacher PATH`: lerobot-train, set up to distil a ddpm_head checkpoint into a 1–2 step student.
 
     ddpm-head-distill --teacher outputs/train/ring/checkpoints/last/pretrained_model --steps 300 \\
-        --output_dir outputs/train/ring_student
+        --output_dir=outputs/train/ring_student
 
 It runs LeRobot's own `lerobot-train` in this process (dataset, processors, optimiser, checkpointing,
 progress, logging, Hub push all LeRobot's), from the teacher's saved `train_config.json` (same dataset,
