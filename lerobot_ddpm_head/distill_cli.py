@@ -33,8 +33,8 @@ from lerobot_ddpm_head.distillation import TeacherError, read_teacher_config
 # The teacher's own peak rate, warmed up over the first tenth (on the ring, 3e-4 left more chunks between
 # the routes after the same steps, 3e-3 did no better than 1e-3).
 STUDENT_LR = 1e-3
-# Noise draws x_T per loaded sample: each is one (x_T, Φ(x_T)) pair, and pairs, not loaded samples, are what
-# teach the student where Φ switches routes.
+# Noise draws x_T per loaded sample, each one (x_T, Φ(x_T)) pair: 8 with the teacher's DDIM-5 cost what 4 did
+# with DDIM-10 (16 did not help on the ring: docs/distillation.md).
 STUDENT_NOISE_SAMPLES = 8
 DEFAULT_STEPS_FRACTION = 0.2  # of the teacher's training steps, when --steps is not given
 
