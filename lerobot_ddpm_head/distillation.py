@@ -147,7 +147,7 @@ def distillation_loss(
             (teacher_cond.shape[0], cfg.horizon, student.action_dim), generator=generator, dtype=cond.dtype
         ).to(cond.device)  # (B K, horizon, A)
         target = teacher.sample(teacher_cond, noise=x_T)  # Φ(x_T): (B K, horizon, A)
-    two = student.schedule.for_inference(2, TimestepSpacing.TRAILING)  # timesteps (m, T-1)
+    two = student.inference_schedule(2, TimestepSpacing.TRAILING.value)  # timesteps (m, T-1), cached
     clip = cfg.clip_sample_range if cfg.clip_sample else None
     t_first = two.timesteps[1].expand(x_T.shape[0])
     first = student.denoiser(x_T, t_first, cond)  # x̂_0 after one call

@@ -259,9 +259,9 @@ class DdpmHeadModel(nn.Module):
         return (per_sample.mean() if reduction == "mean" else per_sample), info
 
     # ------------------------------------------------------------------ sampling
-    def inference_schedule(self) -> NoiseSchedule:
-        """The (cached) respaced schedule for the sampler settings currently in the config."""
-        key = (self.config.effective_num_inference_steps, self.config.timestep_spacing)
+    def inference_schedule(self, num_steps: int | None = None, spacing: str | None = None) -> NoiseSchedule:
+        """The (cached) respaced schedule for `num_steps` and `spacing`, by default the config's sampler settings."""
+        key = (num_steps or self.config.effective_num_inference_steps, spacing or self.config.timestep_spacing)
         schedule = self._inference_schedules.get(key)
         if schedule is None or schedule.alphas_cumprod.device != self.schedule.alphas_cumprod.device:
             schedule = self.schedule.for_inference(key[0], TimestepSpacing.parse(key[1]))

@@ -49,6 +49,12 @@ def sampler_name(who: str, kind: str, steps: int) -> str:
     return f"student {steps}-step" if who == "student" else f"teacher {kind}-{steps}"
 
 
+def eval_name(who: str, kind: str, steps: int) -> str:
+    """The evaluation's file stem: a run's own default sampler (teacher DDIM-10, student 1 step) is its eval.json."""
+    default = (who, kind, steps) in (("teacher", "DDIM", 10), ("student", "DDIM", 1))
+    return "eval" if default else f"eval-{kind}-{steps}"
+
+
 def train_student(teacher: Run, student: Run) -> None:
     if (student.dir / "train.json").is_file():
         return
@@ -71,9 +77,8 @@ def sampler_evals(run: Run, who: str, episodes: int) -> dict[str, dict]:
     """{sampler name: eval result}; the teacher's DDIM-10 is its default evaluation (eval.json)."""
     out = {}
     for kind, steps in TEACHER_SAMPLERS if who == "teacher" else STUDENT_SAMPLERS:
-        default = (who == "teacher" and (kind, steps) == ("DDIM", 10)) or (who == "student" and steps == 1)
-        name = "eval" if default else f"eval-{kind}-{steps}"
-        overrides = {} if default else {"noise_scheduler_type": kind, "num_inference_steps": steps}
+        name = eval_name(who, kind, steps)
+        overrides = {} if name == "eval" else {"noise_scheduler_type": kind, "num_inference_steps": steps}
         out[sampler_name(who, kind, steps)] = evaluate(run, episodes, overrides, name)
     return out
 
@@ -119,8 +124,7 @@ def report(runs: list[tuple[Run, Run]], n_chunks: int, out: Path, command: str) 
         evals = {}
         for who, run, samplers in (("teacher", teacher, TEACHER_SAMPLERS), ("student", student, STUDENT_SAMPLERS)):
             for kind, steps in samplers:
-                default = (who == "teacher" and steps == 10) or (who == "student" and steps == 1)
-                f = run.dir / ("eval.json" if default else f"eval-{kind}-{steps}.json")
+                f = run.dir / f"{eval_name(who, kind, steps)}.json"
                 if f.is_file():
                     evals[sampler_name(who, kind, steps)] = json.loads(f.read_text())
         t_train = json.loads((teacher.dir / "train.json").read_text())

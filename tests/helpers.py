@@ -121,3 +121,18 @@ def save_tiny_act(root: Path, repo_id: str, out: Path, chunk_size: int) -> Path:
     for obj in (ACTPolicy(cfg), pre, post):
         obj.save_pretrained(out)
     return out
+
+
+# The two-mode toy of tests/test_multimodality.py and tests/test_distillation.py: chunks of HORIZON steps.
+MODE, HORIZON = 0.8, 4
+
+
+def two_mode_batch(n: int, g: torch.Generator) -> dict[str, torch.Tensor]:
+    """The two-mode toy: the same observation, followed by a chunk near +MODE or near -MODE with equal odds."""
+    side = torch.where(torch.rand(n, 1, 1, generator=g) < 0.5, -1.0, 1.0)
+    action = side * MODE + 0.05 * torch.randn(n, HORIZON, 1, generator=g)
+    return {
+        "observation.state": torch.zeros(n, 1, 2),
+        "action": action,
+        "action_is_pad": torch.zeros(n, HORIZON, dtype=torch.bool),
+    }

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from helpers import make_config, save_tiny_act
+from helpers import HORIZON, MODE, make_config, save_tiny_act, two_mode_batch
 from lerobot.configs.types import FeatureType, PolicyFeature
 from safetensors.torch import load_file
 
@@ -27,7 +27,6 @@ from lerobot_ddpm_head.modeling_ddpm_head import DdpmHeadPolicy
 
 BIN = Path(sys.executable).parent
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1"}
-MODE, HORIZON = 0.8, 4
 TOY_FEATURES = dict(
     input_features={"observation.state": PolicyFeature(FeatureType.STATE, (2,))},
     output_features={"action": PolicyFeature(FeatureType.ACTION, (1,))},
@@ -35,15 +34,6 @@ TOY_FEATURES = dict(
     horizon=HORIZON,
     n_action_steps=1,
 )
-
-
-def two_mode_batch(n: int, g: torch.Generator) -> dict[str, torch.Tensor]:
-    side = torch.where(torch.rand(n, 1, 1, generator=g) < 0.5, -1.0, 1.0)
-    return {
-        "observation.state": torch.zeros(n, 1, 2),
-        "action": side * MODE + 0.05 * torch.randn(n, HORIZON, 1, generator=g),
-        "action_is_pad": torch.zeros(n, HORIZON, dtype=torch.bool),
-    }
 
 
 def fit(policy: DdpmHeadPolicy, steps: int, lr: float, seed: int = 0) -> DdpmHeadPolicy:

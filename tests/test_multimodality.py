@@ -5,24 +5,10 @@ from __future__ import annotations
 
 import pytest
 import torch
-from helpers import make_config
+from helpers import HORIZON, MODE, make_config, two_mode_batch
 from lerobot.configs.types import FeatureType, PolicyFeature
 
 from lerobot_ddpm_head.modeling_ddpm_head import DdpmHeadPolicy
-
-MODE = 0.8
-HORIZON = 4
-
-
-def two_mode_batch(n: int, g: torch.Generator) -> dict[str, torch.Tensor]:
-    """The same observation, followed by a chunk near +0.8 or near -0.8 with equal odds."""
-    side = torch.where(torch.rand(n, 1, 1, generator=g) < 0.5, -1.0, 1.0)
-    action = side * MODE + 0.05 * torch.randn(n, HORIZON, 1, generator=g)
-    return {
-        "observation.state": torch.zeros(n, 1, 2),
-        "action": action,
-        "action_is_pad": torch.zeros(n, HORIZON, dtype=torch.bool),
-    }
 
 
 @pytest.fixture(scope="module")
