@@ -80,6 +80,53 @@ def test_the_benchmark_trainer_leaves_a_lerobot_train_checkpoint(toy_dataset, tm
     assert info["steps"] == 4 and info["seed"] == 3 and info["samples_per_s"] > 0
 
 
+def _weights(run: Path) -> dict[str, torch.Tensor]:
+    from safetensors.torch import load_file
+
+    return load_file(run / "checkpoints" / "last" / "pretrained_model" / "model.safetensors")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "policy_flags",
+    [
+        ["--policy.mlp_hidden_dim=64"],
+        # ACT's dropout draws from the global RNG while it trains: the epoch-start draws must match too
+        ["--policy.type=act", "--policy.chunk_size=8", "--policy.n_action_steps=8", "--policy.dim_model=32",
+         "--policy.n_heads=2", "--policy.dim_feedforward=64", "--policy.pretrained_backbone_weights=null"],
+    ],
+    ids=["ddpm_head", "act"],
+)  # fmt: skip
+def test_the_benchmark_trainer_trains_the_weights_lerobot_train_trains(toy_dataset, tmp_path, policy_flags):
+    """Same config, flags and seed: the harness and the real lerobot-train end at the same weights.
+
+    20 steps of batch 8 on 120 frames cross an epoch boundary; the harness's cache is built in the run
+    (its first run on a dataset used to draw from the global RNG before the policy was made).
+    """
+    import subprocess
+
+    _, root = toy_dataset
+    config = _config(tmp_path, root)
+    flags = [*policy_flags, "--steps=20", "--save_freq=20"]
+    for seed, name in ((3, "harness"), (4, "harness-other-seed")):
+        train(
+            {
+                "config_path": str(config),
+                "flags": [*flags, f"--seed={seed}"],
+                "output_dir": str(tmp_path / name),
+                "cache_dir": str(tmp_path / f"cache-{name}"),
+            }
+        )
+    cli = [str(Path(sys.executable).parent / "lerobot-train"), f"--config_path={config}", *flags, "--seed=3"]
+    out = subprocess.run([*cli, f"--output_dir={tmp_path / 'cli'}"], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    harness, cli_weights, other = (_weights(tmp_path / n) for n in ("harness", "cli", "harness-other-seed"))
+    assert harness.keys() == cli_weights.keys()
+    for k in harness:
+        torch.testing.assert_close(harness[k], cli_weights[k], rtol=0, atol=1e-5, msg=k)
+    assert any((harness[k] - other[k]).abs().max() > 1e-3 for k in harness), "another seed must train other weights"
+
+
 def test_ring_routes_reads_the_side_of_the_pillar():
     # three episodes: passes at x = -1 (left), at x = +1 (right), never reaches the pillar's row (|y| >= 0.5)
     xs = [
@@ -92,6 +139,21 @@ def test_ring_routes_reads_the_side_of_the_pillar():
         "episode_index": torch.cat([torch.full((len(x),), i) for i, x in enumerate(xs)]),
     }
     assert ring_routes(episodes, 3) == ["left", "right", "none"]
+
+
+def test_wilson_interval_matches_the_textbook_values_and_never_collapses():
+    from benchmarking.report import wilson_interval
+
+    lo, hi = wilson_interval(50, 100)
+    assert lo == pytest.approx(0.4038, abs=1e-4) and hi == pytest.approx(0.5962, abs=1e-4)
+    lo, hi = wilson_interval(100, 100)  # all successes: a real lower bound, not [1, 1]
+    assert lo == pytest.approx(0.9630, abs=1e-4) and hi == pytest.approx(1.0)
+    assert wilson_interval(0, 100) == pytest.approx((0.0, 1 - 0.9630), abs=1e-4)
+    lo3, hi3 = wilson_interval(291, 300)  # three seeds pooled: narrower than one seed's 97/100
+    lo1, hi1 = wilson_interval(97, 100)
+    assert lo1 < lo3 < 0.97 < hi3 < hi1
+    with pytest.raises(ValueError, match="at least one episode"):
+        wilson_interval(0, 0)
 
 
 def test_every_peer_parses_on_every_benchmark_task(tmp_path):

@@ -14,6 +14,22 @@ import torch
 from .evaluate import env_config, load_policy
 
 RING = "PointMaze_Ring-v3"
+# the ring policies whose 100 chunks from one start observation are drawn (the two-route picture)
+CHUNK_POLICIES = ("ddpm_head", "diffusion", "diffusion_x0", "act", "act_no_vae", "act_no_vae_lr1e-4")
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The Wilson score interval of a success rate k/n (95 % at z = 1.96).
+
+    p̂ = k/n; centre (p̂ + z²/2n) / (1 + z²/n), half-width z √(p̂(1 − p̂)/n + z²/4n²) / (1 + z²/n). Unlike
+    p̂ ± z √(p̂(1 − p̂)/n) it stays inside [0, 1] and does not collapse to a point at 0 % or 100 %.
+    """
+    if n <= 0:
+        raise ValueError(f"an interval needs at least one episode, got n={n}")
+    p, z2 = successes / n, z * z
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = z * np.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
+    return max(0.0, float(centre - half)), min(1.0, float(centre + half))
 
 
 def finished_runs(work: Path) -> dict[tuple[str, str, int], list[Path]]:
@@ -93,6 +109,8 @@ def report(work: Path, out: Path, n_chunks: int, command: str, machine: dict) ->
             trains = [json.loads((d / "train.json").read_text()) for d in dirs]
             evals = [json.loads((d / "eval.json").read_text()) for d in dirs]
             success = [e["success"] for e in evals]
+            wins = sum(sum(e["per_episode_success"]) for e in evals)
+            episodes = sum(len(e["per_episode_success"]) for e in evals)
             policy, pre, post = load_policy(dirs[0] / "checkpoints" / "last" / "pretrained_model")
             batch = start_batch(task, pre) if batch is None else batch  # the same observation for all
             row = {
@@ -105,6 +123,8 @@ def report(work: Path, out: Path, n_chunks: int, command: str, machine: dict) ->
                 "success_max": max(success),
                 "success_per_seed": success,
                 "episodes": evals[0]["episodes"],
+                # over all episodes of all seeds: the evaluation noise, not the spread between training seeds
+                "success_ci95": [round(b, 4) for b in wilson_interval(wins, episodes)],
                 "chunk_latency_ms": round(chunk_latency_ms(policy, batch), 3),
                 "n_action_steps": policy.config.n_action_steps,
                 # ddpm_head trains each loaded sample at K noise levels per step (noise_samples_per_item)
@@ -119,7 +139,7 @@ def report(work: Path, out: Path, n_chunks: int, command: str, machine: dict) ->
                 row["left_share"] = round(row["routes"]["left"] / routed, 3) if routed else None
             rows.append(row)
             print(json.dumps(row), flush=True)
-            if task == RING and policy_name in ("ddpm_head", "diffusion", "act", "act_no_vae"):
+            if task == RING and policy_name in CHUNK_POLICIES:
                 chunks[policy_name] = (sample_chunks(policy, post, batch, n_chunks), row)
             for prefix, field in (("DD", "sampler"), ("guidance-", "guidance_scale")):
                 points = _eval_axis(dirs[0], prefix)
@@ -132,6 +152,7 @@ def report(work: Path, out: Path, n_chunks: int, command: str, machine: dict) ->
                         {
                             field: ("DD" + label) if prefix == "DD" else float(label),
                             "success": res["success"],
+                            "episodes": res["episodes"],
                             "routes": res.get("routes"),
                             "chunk_latency_ms": round(chunk_latency_ms(p2, batch), 3),
                         }
@@ -150,7 +171,7 @@ def report(work: Path, out: Path, n_chunks: int, command: str, machine: dict) ->
             "lerobot": lerobot.__version__,
         },
         "protocol": "train: benchmarking/train.py (lerobot-train's setup and update_policy, samples read once); "
-        "success: LeRobot eval_policy, start_seed 1000; latency: batch 1, median of 50 select_action "
+        "success: LeRobot eval_policy, start_seed 1000, 95 % Wilson interval over the episodes of all seeds; latency: batch 1, median of 50 select_action "
         "calls on an empty queue after 5 warm-up, same observation, one policy after the other",
         "rows": rows,
         "axes": axes,
@@ -171,14 +192,15 @@ def report(work: Path, out: Path, n_chunks: int, command: str, machine: dict) ->
 
 
 def markdown(rows: list[dict], axes: dict) -> str:
-    lines = ["| task | policy | steps | seeds | success (mean, min–max) | routes L/R | chunk ms | train samples/s (× K draws) | peak MB | params |",
-             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = ["| task | policy | steps | seeds × episodes | success (mean, min–max) | 95 % interval | routes L/R | chunk ms | train samples/s (× K draws) | peak MB | params |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
         spread = f" ({100 * r['success_min']:.0f}–{100 * r['success_max']:.0f})" if r["seeds"] > 1 else ""
         routes = f"{r['routes']['left']}/{r['routes']['right']}" if "routes" in r else ""
         draws = f" (× {r['noise_draws_per_sample']})" if r["noise_draws_per_sample"] > 1 else ""
-        lines.append(f"| {r['task']} | {r['policy']} | {r['steps']} | {r['seeds']} | {100 * r['success_mean']:.0f} %{spread} | "
-                     f"{routes} | {r['chunk_latency_ms']:.1f} | {r['train_samples_per_s']:.0f}{draws} | {r['train_peak_rss_mb']:.0f} | "
+        lo, hi = r["success_ci95"]
+        lines.append(f"| {r['task']} | {r['policy']} | {r['steps']} | {r['seeds']} × {r['episodes']} | {100 * r['success_mean']:.0f} %{spread} | "
+                     f"{100 * lo:.0f}–{100 * hi:.0f} % | {routes} | {r['chunk_latency_ms']:.1f} | {r['train_samples_per_s']:.0f}{draws} | {r['train_peak_rss_mb']:.0f} | "
                      f"{r['params'] / 1e6:.2f} M |")  # fmt: skip
     for key, axis in axes.items():
         field = key.split("/")[-1]
@@ -206,10 +228,10 @@ def plot_success(rows: list[dict], png: Path) -> None:
         rs = [r for r in rows if r["task"] == task]
         labels = [f"{r['policy']}\n{r['steps']} st, {r['seeds']} s" for r in rs]
         mean = np.array([100 * r["success_mean"] for r in rs])
-        err = np.array(
+        err = np.array(  # the 95 % interval over all episodes
             [
-                [100 * (r["success_mean"] - r["success_min"]) for r in rs],
-                [100 * (r["success_max"] - r["success_mean"]) for r in rs],
+                [100 * (r["success_mean"] - r["success_ci95"][0]) for r in rs],
+                [100 * (r["success_ci95"][1] - r["success_mean"]) for r in rs],
             ]
         )
         colors = ["tab:blue" if r["policy"].startswith("ddpm_head") else "tab:gray" for r in rs]
@@ -217,7 +239,7 @@ def plot_success(rows: list[dict], png: Path) -> None:
         ax.set_xticks(range(len(rs)), labels, rotation=60, ha="right", fontsize=7)
         ax.set_ylim(0, 105)
         ax.set_title(task, fontsize=9)
-    axes[0][0].set_ylabel("success over 50 episodes (%)\nmean, min–max over seeds")
+    axes[0][0].set_ylabel(f"success over {rows[0]['episodes']} episodes a seed (%)\nmean, 95 % interval")
     fig.tight_layout()
     fig.savefig(png, dpi=120)
     plt.close(fig)
@@ -239,7 +261,10 @@ def plot_axis(field: str, axes: dict[str, list[dict]], png: Path) -> None:
         ax2.set_ylabel("ms per chunk (median)", color="tab:red")
         ax2.set_yscale("log")
         ax1.set_title(key.rsplit("/", 1)[0], fontsize=9)
-    fig.suptitle(f"ddpm_head: success and chunk latency against {field} (same weights, 50 episodes)", fontsize=10)
+    episodes = next(iter(axes.values()))[0]["episodes"]
+    fig.suptitle(
+        f"ddpm_head: success and chunk latency against {field} (same weights, {episodes} episodes)", fontsize=10
+    )
     fig.tight_layout()
     fig.savefig(png, dpi=120)
     plt.close(fig)

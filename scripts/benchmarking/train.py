@@ -78,7 +78,9 @@ def materialise(dataset, cache_dir: Path, check: int = 32) -> dict[str, torch.Te
     for k in windows:
         samples[k] = columns[k][torch.as_tensor(windows[k]) - first]
         samples[f"{k}_is_pad"] = torch.stack(pads[k])
-    for i in torch.randint(len(dataset), (check,)).tolist():
+    # the check draws from its own generator: the global RNG must reach make_policy as lerobot-train leaves
+    # it, whether or not the cache existed (same seed, same initial weights)
+    for i in torch.randint(len(dataset), (check,), generator=torch.Generator().manual_seed(0)).tolist():
         item = dataset[i]
         for k, v in samples.items():
             if k in item and not torch.equal(v[i], item[k]):
@@ -91,8 +93,14 @@ def materialise(dataset, cache_dir: Path, check: int = 32) -> dict[str, torch.Te
 
 
 def batches(sampler, batch_size: int):
-    """Index batches in the sampler's order, epoch after epoch (DataLoader with drop_last=False)."""
+    """Index batches in the sampler's order, epoch after epoch (DataLoader with drop_last=False).
+
+    Each epoch starts as a DataLoader's iterator does: it draws its workers' base seed, one int64, from
+    the global torch RNG. Policies whose training draws from that RNG (LeRobot diffusion's noise, ACT's
+    dropout) then see the same numbers as under lerobot-train.
+    """
     while True:
+        torch.empty((), dtype=torch.int64).random_()
         idx = list(sampler)
         for i in range(0, len(idx), batch_size):
             yield torch.as_tensor(idx[i : i + batch_size])
