@@ -9,10 +9,11 @@ expert demonstrations, successful episodes only). Each run is a subprocess; --jo
 so the command can be repeated, extended with more seeds, or stopped and resumed.
 
 Then the report, from every run found under outputs/benchmark: per task and policy the success over
-seeds (mean, min–max), one chunk's latency (median of 50 calls after 5 warm-up, same observation, all of
+seeds (mean, min–max, and a 95 % Wilson interval over all their episodes), one chunk's latency (median of 50 calls after 5 warm-up, same observation, all of
 a task's policies one after the other in this process), training samples/s, peak memory, parameters;
 the sampler and guidance axes; on the ring maze the routes and a picture of --chunks action chunks
-sampled from one start observation. Writes benchmarks/benchmark.json and benchmarks/*.png.
+sampled from one start observation. Writes benchmarks/benchmark.json, benchmark.md (every row),
+benchmark_summary.md (ours against each peer, the README's table) and benchmarks/*.png.
 
     python scripts/benchmark.py                                   # everything: 4 tasks x every peer x 3 seeds
     python scripts/benchmark.py --tasks PointMaze_Ring-v3 --policies ddpm_head act --seeds 1000
@@ -151,7 +152,7 @@ def main(argv=None) -> int:
         default="config",
         help="training steps for every policy: a number, or config (each task config's, the default)",
     )
-    p.add_argument("--episodes", type=int, default=50)
+    p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per run (seeds 1000, 1001, ...)")
     p.add_argument("--jobs", type=int, default=2, help="runs at once (one core each)")
     p.add_argument(
         "--sampler-axis", action="store_true", help="also evaluate ddpm_head (first seed) with DDPM-100 and DDIM-50..1"

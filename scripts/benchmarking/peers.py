@@ -25,6 +25,10 @@ PEERS: dict[str, list[str]] = {
     "ddpm_head": [],
     # ddpm_head with the same 1-D U-Net size, horizon and sampler steps as `diffusion` below.
     "ddpm_head_unet": ["--policy.denoiser_type=unet", *_UNET],
+    # MLP against U-Net at one noise draw per sample and step (K = 1, as LeRobot diffusion trains): the
+    # U-Net at the default K = 4 costs ~70 min of one core on Push, at K = 1 a quarter of that
+    "ddpm_head_k1": ["--policy.noise_samples_per_item=1"],
+    "ddpm_head_unet_k1": ["--policy.denoiser_type=unet", *_UNET, "--policy.noise_samples_per_item=1"],
     # LeRobot's diffusion at our size (its default U-Net, (512,1024,2048), is 250 M parameters: ~seconds
     # a chunk here, see benchmark_latency.py, and out of any CPU training budget); its other defaults
     # (epsilon-prediction, squaredcos schedule, 100 training timesteps), sampled with DDIM-10 like ours.

@@ -18,6 +18,16 @@ RING = "PointMaze_Ring-v3"
 CHUNK_POLICIES = ("ddpm_head", "diffusion", "diffusion_x0", "act", "act_no_vae", "act_no_vae_lr1e-4")
 
 
+# the summary table's columns: ours, then each peer at its best setting measured here, then the U-Net question
+SUMMARY_POLICIES = {
+    "ddpm_head": "ddpm_head",
+    "diffusion_x0": "LeRobot diffusion, x₀",
+    "act_no_vae_lr1e-4": "ACT, no VAE, lr 1e-4",
+    "diffusion": "diffusion, ε (default)",
+    "act": "ACT (default)",
+}
+
+
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
     """The Wilson score interval of a success rate k/n (95 % at z = 1.96).
 
@@ -179,6 +189,7 @@ def report(work: Path, out: Path, n_chunks: int, command: str, machine: dict) ->
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2))
     (out.with_suffix(".md")).write_text(markdown(rows, axes))
+    out.with_name(out.stem + "_summary.md").write_text(summary_markdown(rows))
     plot_success(rows, out.with_name("benchmark_success.png"))
     for field in ("sampler", "guidance_scale"):
         these = {k: a for k, a in axes.items() if k.endswith("/" + field)}
@@ -208,6 +219,31 @@ def markdown(rows: list[dict], axes: dict) -> str:
         for a in axis:
             routes = f"{a['routes']['left']}/{a['routes']['right']}" if a.get("routes") else ""
             lines.append(f"| {a[field]} | {100 * a['success']:.0f} % | {routes} | {a['chunk_latency_ms']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def summary_markdown(rows: list[dict]) -> str:
+    """Per task, success with its 95 % interval and seed count for ours and each peer; chunk latency."""
+    present = [p for p in SUMMARY_POLICIES if any(r["policy"] == p for r in rows)]
+    head = " | ".join(SUMMARY_POLICIES[p] for p in present)
+    lines = [f"| task (steps) | {head} | chunk ms ({', '.join(present)}) |", "|---|" + "---|" * (len(present) + 1)]
+    for task in dict.fromkeys(r["task"] for r in rows):
+        by = {r["policy"]: r for r in rows if r["task"] == task}
+        steps = next(iter(by.values()))["steps"]
+        cells = []
+        for p in present:
+            r = by.get(p)
+            if r is None:
+                cells.append("not run")
+                continue
+            lo, hi = r["success_ci95"]
+            routes = ""
+            if r.get("left_share") is not None:
+                routes = f", {100 * r['left_share']:.0f} % left"
+            seeds = f"{r['seeds']} seed" + ("s" if r["seeds"] > 1 else "")
+            cells.append(f"{100 * r['success_mean']:.0f} % [{100 * lo:.0f}–{100 * hi:.0f}], {seeds}{routes}")
+        latency = " / ".join(f"{by[p]['chunk_latency_ms']:.1f}" if p in by else "–" for p in present)
+        lines.append(f"| {task} ({steps}) | " + " | ".join(cells) + f" | {latency} |")
     return "\n".join(lines) + "\n"
 
 
