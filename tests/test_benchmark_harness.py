@@ -8,6 +8,7 @@ classifier must call left left.
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -118,7 +119,11 @@ def test_the_benchmark_trainer_trains_the_weights_lerobot_train_trains(toy_datas
             }
         )
     cli = [str(Path(sys.executable).parent / "lerobot-train"), f"--config_path={config}", *flags, "--seed=3"]
-    out = subprocess.run([*cli, f"--output_dir={tmp_path / 'cli'}"], capture_output=True, text=True, timeout=600)
+    # one thread, as the harness trains: a 2-thread matmul sums in another order and ACT drifts by ~1e-4
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    out = subprocess.run(
+        [*cli, f"--output_dir={tmp_path / 'cli'}"], capture_output=True, text=True, timeout=600, env=env
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     harness, cli_weights, other = (_weights(tmp_path / n) for n in ("harness", "cli", "harness-other-seed"))
     assert harness.keys() == cli_weights.keys()
