@@ -9,8 +9,9 @@ expert demonstrations, successful episodes only). Each run is a subprocess; --jo
 so the command can be repeated, extended with more seeds, or stopped and resumed.
 
 Then the report, from every run found under outputs/benchmark: per task and policy the success over
-seeds (mean, min–max, and a 95 % Wilson interval over all their episodes), one chunk's latency (median of 50 calls after 5 warm-up, same observation, all of
-a task's policies one after the other in this process), training samples/s, peak memory, parameters;
+seeds (mean, min–max, and a 95 % Wilson interval over all their episodes), one chunk's latency (median
+of 50 calls after 5 warm-up, same observation, all of a task's policies one after the other in this
+process), training samples/s, peak memory, parameters;
 the sampler and guidance axes; on the ring maze the routes and a picture of --chunks action chunks
 sampled from one start observation. Writes benchmarks/benchmark.json, benchmark.md (every row),
 benchmark_summary.md (ours against each peer, the README's table) and benchmarks/*.png.

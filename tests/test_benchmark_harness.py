@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -101,11 +102,9 @@ def _weights(run: Path) -> dict[str, torch.Tensor]:
 def test_the_benchmark_trainer_trains_the_weights_lerobot_train_trains(toy_dataset, tmp_path, policy_flags):
     """Same config, flags and seed: the harness and the real lerobot-train end at the same weights.
 
-    20 steps of batch 8 on 120 frames cross an epoch boundary; the harness's cache is built in the run
-    (its first run on a dataset used to draw from the global RNG before the policy was made).
+    20 steps of batch 8 on 120 frames cross an epoch boundary, and the harness builds its sample cache in
+    the run: neither may move the global RNG differently from lerobot-train.
     """
-    import subprocess
-
     _, root = toy_dataset
     config = _config(tmp_path, root)
     flags = [*policy_flags, "--steps=20", "--save_freq=20"]

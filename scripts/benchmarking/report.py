@@ -18,7 +18,7 @@ RING = "PointMaze_Ring-v3"
 CHUNK_POLICIES = ("ddpm_head", "diffusion", "diffusion_x0", "act", "act_no_vae", "act_no_vae_lr1e-4")
 
 
-# the summary table's columns: ours, then each peer at its best setting measured here, then the U-Net question
+# the summary table's columns, where present: ours, each peer at its best setting measured here, the defaults
 SUMMARY_POLICIES = {
     "ddpm_head": "ddpm_head",
     "diffusion_x0": "LeRobot diffusion, x₀",
