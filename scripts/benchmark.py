@@ -39,7 +39,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from benchmarking.peers import PEERS, ROOT, TASKS, flags, task_config  # noqa: E402
+from benchmarking.peers import PEERS, PIXEL_TASKS, ROOT, TASKS, env_spec, flags, task_config  # noqa: E402
 
 WORK = ROOT / "outputs" / "benchmark"
 RING = "PointMaze_Ring-v3"
@@ -67,14 +67,16 @@ class Run:
 
 def record(task: str) -> None:
     """The task's dataset where its config looks for it, recorded as the main job does if it is missing."""
-    from main_job import DEFAULT_DEMOS, DEMOS
+    from main_job import DEFAULT_DEMOS, DEMOS, record_flags
 
     cfg = json.loads(task_config(task).read_text())
     data = ROOT / cfg["dataset"]["root"]
     if (data / "meta" / "info.json").is_file():
         return
-    cmd = [str(Path(sys.executable).parent / "ddpm-head-record"), "--task", task, "--episodes", str(DEMOS.get(task, DEFAULT_DEMOS)),
-           "--root", str(data), "--repo-id", cfg["dataset"]["repo_id"], "--only-success", "--no-progress"]  # fmt: skip
+    env_task = cfg["env"]["task"]
+    cmd = [str(Path(sys.executable).parent / "ddpm-head-record"), "--task", env_task, "--episodes", str(DEMOS.get(task, DEFAULT_DEMOS)),
+           "--root", str(data), "--repo-id", cfg["dataset"]["repo_id"], "--only-success", "--no-progress",
+           *record_flags(cfg["env"])]  # fmt: skip
     print("$", " ".join(cmd), flush=True)
     subprocess.run(cmd, check=True)
 
@@ -119,9 +121,11 @@ def train(run: Run) -> None:
 def evaluate(run: Run, episodes: int, overrides: dict | None = None, name: str = "eval") -> dict:
     out = run.dir / f"{name}.json"
     if not out.is_file():
+        env_task, env_fields = env_spec(run.task)
         spec = {
             "checkpoint": str(run.checkpoint),
-            "task": run.task,
+            "task": env_task,
+            "env": env_fields,  # what the policy observes: the cameras of a -pixels config
             "episodes": episodes,
             "out": str(out),
             "overrides": overrides or {},
@@ -145,7 +149,13 @@ def axis_runs(run: Run, episodes: int, sampler: bool, guidance: bool) -> None:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--tasks", nargs="+", default=TASKS, choices=TASKS)
+    p.add_argument(
+        "--tasks",
+        nargs="+",
+        default=TASKS,
+        choices=TASKS + PIXEL_TASKS,
+        help=f"ready configs (default: the state tasks; from cameras: {', '.join(PIXEL_TASKS)})",
+    )
     p.add_argument("--policies", nargs="+", default=list(PEERS), choices=list(PEERS))
     p.add_argument("--seeds", nargs="+", type=int, default=[1000, 1001, 1002])
     p.add_argument(

@@ -24,9 +24,9 @@ from benchmarking.evaluate import load_policy, ring_routes  # noqa: E402
 from benchmarking.train import materialise, parse_train_config, train  # noqa: E402
 
 
-def _config(tmp_path: Path, root: Path) -> Path:
+def _config(tmp_path: Path, root: Path, repo_id: str = "local/toy") -> Path:
     cfg = {
-        "dataset": {"repo_id": "local/toy", "root": str(root)},
+        "dataset": {"repo_id": repo_id, "root": str(root)},
         "policy": {"type": "ddpm_head", "device": "cpu", "push_to_hub": False},
         "batch_size": 8,
         "num_workers": 0,
@@ -48,15 +48,67 @@ def test_cached_samples_are_exactly_what_the_dataset_yields(toy_dataset, tmp_pat
     cfg = parse_train_config(_config(tmp_path, root), [*policy_flags, f"--output_dir={tmp_path / 'o'}"])
     dataset = make_dataset(cfg)
     samples = materialise(dataset, tmp_path / "cache", check=0)
-    assert len(samples["action"]) == len(dataset)
-    for i in range(len(dataset)):  # every frame, episode edges (padding) included
-        item = dataset[i]
-        for k, v in samples.items():
-            assert torch.equal(v[i], item[k]), (i, k)
-    assert samples["action_is_pad"].any(), "the toy episodes end inside a chunk: some actions must be padding"
+    assert len(samples) == len(dataset)
+    _assert_every_sample_is_the_datasets(samples, dataset)
+    assert samples.tensors["action_is_pad"].any(), "the toy episodes end inside a chunk: some actions must be padding"
     # the second call reads the cache file, and gets the same tensors
     again = materialise(dataset, tmp_path / "cache")
-    assert all(torch.equal(again[k], samples[k]) for k in samples)
+    everything = torch.arange(len(dataset))
+    assert all(torch.equal(again[everything][k], v) for k, v in samples[everything].items())
+
+
+def _assert_every_sample_is_the_datasets(samples, dataset) -> None:
+    batch = samples[torch.arange(len(dataset))]
+    for i in range(len(dataset)):  # every frame, episode edges (padding) included
+        item = dataset[i]
+        for k, v in batch.items():
+            assert torch.equal(v[i], item[k]), (i, k)
+
+
+@pytest.fixture(scope="module")
+def two_camera_video(tmp_path_factory):
+    """FetchReach seen by two 32x32 cameras, AV1 video, 2 episodes of 12 frames: (repo_id, root)."""
+    from lerobot_ddpm_head.recording.recorder import record_dataset
+
+    root = tmp_path_factory.mktemp("cams") / "reach"
+    record_dataset(
+        "FetchReach-v4",
+        n_episodes=2,
+        root=root,
+        repo_id="t/reach_cams",
+        obs_type="pixels_agent_pos",
+        cameras=("front", "side"),
+        observation_height=32,
+        observation_width=32,
+        episode_length=12,
+        progress=False,
+    )
+    return "t/reach_cams", root
+
+
+def _camera_config(tmp_path: Path, two_camera_video) -> Path:
+    repo_id, root = two_camera_video
+    config = _config(tmp_path, root, repo_id)
+    cfg = json.loads(config.read_text())
+    cfg["policy"] |= {"mlp_hidden_dim": 64, "fast_cnn_channels": [8, 8, 16, 16], "spatial_softmax_num_keypoints": 8}
+    config.write_text(json.dumps(cfg))
+    return config
+
+
+def test_cached_camera_samples_are_the_frames_the_video_decodes_to(two_camera_video, tmp_path):
+    from lerobot.datasets.factory import make_dataset
+
+    cfg = parse_train_config(_camera_config(tmp_path, two_camera_video), [f"--output_dir={tmp_path / 'o'}"])
+    dataset = make_dataset(cfg)
+    assert dataset.meta.video_keys == ["observation.images.front", "observation.images.side"]
+    samples = materialise(dataset, tmp_path / "cache", check=0)
+    # held once per frame, not once per window
+    assert samples.frames["observation.images.side"].shape == (dataset.num_frames, 3, 32, 32)
+    _assert_every_sample_is_the_datasets(samples, dataset)
+    batch = samples[torch.tensor([0, 12])]  # each episode's first frame: its previous frame is padding
+    assert batch["observation.images.front"].shape == (2, 2, 3, 32, 32)
+    assert batch["observation.images.front_is_pad"][:, 0].all()
+    assert not torch.equal(batch["observation.images.front"][0], batch["observation.images.front"][1])
 
 
 def test_the_benchmark_trainer_leaves_a_lerobot_train_checkpoint(toy_dataset, tmp_path):
@@ -131,6 +183,35 @@ def test_the_benchmark_trainer_trains_the_weights_lerobot_train_trains(toy_datas
     assert any((harness[k] - other[k]).abs().max() > 1e-3 for k in harness), "another seed must train other weights"
 
 
+@pytest.mark.slow
+def test_the_benchmark_trainer_trains_lerobot_trains_weights_from_two_cameras(two_camera_video, tmp_path):
+    """A camera dataset: the harness's decoded frames and lerobot-train's video reads give the same weights
+    (the random shift, drawn from the global RNG while training, included)."""
+    config = _camera_config(tmp_path, two_camera_video)
+    flags = ["--steps=6", "--save_freq=6", "--seed=3"]
+    train(
+        {
+            "config_path": str(config),
+            "flags": flags,
+            "output_dir": str(tmp_path / "harness"),
+            "cache_dir": str(tmp_path / "c"),
+        }
+    )
+    cli = [str(Path(sys.executable).parent / "lerobot-train"), f"--config_path={config}", *flags]
+    out = subprocess.run(
+        [*cli, f"--output_dir={tmp_path / 'cli'}"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    harness, cli_weights = _weights(tmp_path / "harness"), _weights(tmp_path / "cli")
+    assert any("rgb_encoder" in k or "encoder" in k for k in harness), list(harness)[:10]
+    for k in harness:
+        torch.testing.assert_close(harness[k], cli_weights[k], rtol=0, atol=1e-5, msg=k)
+
+
 def test_ring_routes_reads_the_side_of_the_pillar():
     # three episodes: passes at x = -1 (left), at x = +1 (right), never reaches the pillar's row (|y| >= 0.5)
     xs = [
@@ -161,7 +242,7 @@ def test_wilson_interval_matches_the_textbook_values_and_never_collapses():
 
 
 def test_every_peer_parses_on_every_benchmark_task(tmp_path):
-    for task in peers.TASKS:
+    for task in peers.TASKS + peers.PIXEL_TASKS:
         for name in peers.PEERS:
             cfg = parse_train_config(
                 peers.task_config(task), [*peers.flags(name, task, 10, 1), f"--output_dir={tmp_path / name}"]

@@ -16,6 +16,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 # The benchmark's tasks: four of the ready configs (ring first: it is also the two-route test).
 TASKS = ["PointMaze_Ring-v3", "FetchPush-v4", "FetchPickAndPlace-v4", "PointMaze_Medium-v3"]
+# The ready configs that see the task only through cameras (configs/<task>-pixels.json); the image peers
+# train with their ResNet-18 trunks (random init: nothing is downloaded) on the same views.
+PIXEL_TASKS = ["PointMaze_Ring-v3-pixels", "PointMaze_Medium-v3-pixels"]
 
 _UNET = ["--policy.down_dims=[64,128,256]"]
 _ACT_SMALL = ["--policy.dim_model=128", "--policy.n_heads=4", "--policy.dim_feedforward=512"]
@@ -23,6 +26,8 @@ _ACT_SMALL = ["--policy.dim_model=128", "--policy.n_heads=4", "--policy.dim_feed
 PEERS: dict[str, list[str]] = {
     # ddpm_head as its config ships it (an MLP denoiser, x0-prediction, DDIM-10).
     "ddpm_head": [],
+    # on a camera task: ddpm_head with LeRobot diffusion's image trunk (ResNet-18, random init)
+    "ddpm_head_resnet18": ["--policy.vision_backbone=resnet18"],
     # ddpm_head with the same 1-D U-Net size, horizon and sampler steps as `diffusion` below.
     "ddpm_head_unet": ["--policy.denoiser_type=unet", *_UNET],
     # MLP against U-Net at one noise draw per sample and step (K = 1, as LeRobot diffusion trains): the
@@ -66,6 +71,27 @@ def task_config(task: str) -> Path:
     return path
 
 
+def env_spec(task: str) -> tuple[str, dict]:
+    """(gymnasium task, env config fields beyond type and task) of a ready config: what the policy observes."""
+    env = json.loads(task_config(task).read_text())["env"]
+    return env["task"], {k: v for k, v in env.items() if k not in ("type", "task")}
+
+
+def image_flags(peer: str, task: str) -> list[str]:
+    """A LeRobot peer's image path on a camera task: its ResNet-18 trunk (the config's `vision_backbone`,
+    fast_cnn, is ddpm_head's) and, for `diffusion`, a crop of 7/8 of the view (its default, 84x84, is for
+    96x96 views)."""
+    _, fields = env_spec(task)
+    policy_type = next((f.split("=")[1] for f in PEERS[peer] if f.startswith("--policy.type=")), "ddpm_head")
+    if fields.get("obs_type", "state") == "state" or policy_type == "ddpm_head":
+        return []
+    out = ["--policy.vision_backbone=resnet18"]
+    if policy_type == "diffusion":
+        h, w = fields.get("observation_height", 96), fields.get("observation_width", 96)
+        out.append(f"--policy.crop_shape=[{h * 7 // 8},{w * 7 // 8}]")
+    return out
+
+
 def flags(peer: str, task: str, steps: int, seed: int) -> list[str]:
     """The lerobot-train flags of one run: the peer's, the task's n_action_steps, budget and seed."""
     cfg = json.loads(task_config(task).read_text())
@@ -74,4 +100,4 @@ def flags(peer: str, task: str, steps: int, seed: int) -> list[str]:
     common = [f"--dataset.root={data}", f"--steps={steps}", f"--save_freq={steps}", f"--seed={seed}"]
     if peer not in PEERS:
         raise SystemExit(f"unknown policy {peer!r}; choose from {list(PEERS)}")
-    return [*PEERS[peer], f"--policy.n_action_steps={n_action_steps}", *common]
+    return [*PEERS[peer], *image_flags(peer, task), f"--policy.n_action_steps={n_action_steps}", *common]

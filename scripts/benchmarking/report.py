@@ -12,6 +12,7 @@ import numpy as np
 import torch
 
 from .evaluate import env_config, load_policy
+from .peers import env_spec
 
 RING = "PointMaze_Ring-v3"
 # the ring policies whose 100 chunks from one start observation are drawn (the two-route picture)
@@ -122,7 +123,9 @@ def report(work: Path, out: Path, n_chunks: int, command: str, machine: dict) ->
             wins = sum(sum(e["per_episode_success"]) for e in evals)
             episodes = sum(len(e["per_episode_success"]) for e in evals)
             policy, pre, post = load_policy(dirs[0] / "checkpoints" / "last" / "pretrained_model")
-            batch = start_batch(task, pre) if batch is None else batch  # the same observation for all
+            if batch is None:  # the same observation for all of a task's policies
+                env_task, env_fields = env_spec(task)
+                batch = start_batch(env_task, pre, **env_fields)
             row = {
                 "task": task,
                 "policy": policy_name,

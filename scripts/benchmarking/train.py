@@ -1,16 +1,18 @@
 """lerobot-train's update, with the dataset's samples read once instead of once per step.
 
-On this project's 2-core CPU, `lerobot-train` on a state-only dataset spends most of its time in
-`LeRobotDataset.__getitem__` (4–5 ms a sample, ~5 steps/s at batch 64 whatever the policy), which makes
-a benchmark over 4 tasks × 5 policies × seeds unaffordable and hides the policies' own cost. This trainer
-builds everything exactly as `lerobot-train` does — `TrainPipelineConfig` parsed by draccus from the same
-config file and flags, `make_dataset` (with each policy's `delta_timestamps`), `make_policy`,
-`make_pre_post_processors` with the dataset's statistics, `make_optimizer_and_scheduler`, the
-`EpisodeAwareSampler` with the policy's `drop_n_last_frames`, an `Accelerator`, LeRobot's own
-`update_policy` and `save_checkpoint` — and differs in one thing: every sample the sampler can yield is
-materialised once through `dataset[i]` (cached on disk per dataset and `delta_timestamps`), and each
-batch is gathered from those tensors in the sampler's order. The checkpoint it writes is a
-`lerobot-train` checkpoint (`checkpoints/last/pretrained_model`), loadable by `lerobot-eval`.
+On this project's 2-core CPU, `lerobot-train` spends most of its time in `LeRobotDataset.__getitem__`:
+4–5 ms a sample on a state-only dataset (~5 steps/s at batch 64 whatever the policy), and on a camera
+dataset the AV1 video decoding of every frame of every window again (3.7 ms a sample of two 64x64 frames,
+~10 ms of two 96x96 ones). That makes a benchmark over tasks × policies × seeds unaffordable and hides the
+policies' own cost. This trainer builds everything exactly as `lerobot-train` does — `TrainPipelineConfig`
+parsed by draccus from the same config file and flags, `make_dataset` (with each policy's
+`delta_timestamps`), `make_policy`, `make_pre_post_processors` with the dataset's statistics,
+`make_optimizer_and_scheduler`, the `EpisodeAwareSampler` with the policy's `drop_n_last_frames`, an
+`Accelerator`, LeRobot's own `update_policy` and `save_checkpoint` — and differs in one thing: every
+sample the sampler can yield is materialised once (cached on disk per dataset and `delta_timestamps`;
+video cameras as their decoded uint8 frames and each sample's window of frame indices), and each batch is
+gathered from those tensors in the sampler's order. The checkpoint it writes is a `lerobot-train`
+checkpoint (`checkpoints/last/pretrained_model`), loadable by `lerobot-eval`.
 
 Run as a subprocess per training (`python -m benchmarking.train SPEC.json` from scripts/) so its peak
 memory is its own.
@@ -41,27 +43,79 @@ def parse_train_config(config_path: Path, flags: list[str]):
     return cfg
 
 
-def materialise(dataset, cache_dir: Path, check: int = 32) -> dict[str, torch.Tensor]:
-    """Every frame's training sample, stacked: {key: (num_frames, ...)}; tensor-valued keys only.
+class Samples:
+    """Every training sample the sampler can yield, held once: ``samples[idx]`` is the batch of `idx`.
+
+    `tensors`: {key: (num_frames, ...)} — states, action chunks, `*_is_pad` flags, indices. A camera stored
+    as video is held as its decoded frames rather than one window per sample (a 2-frame window repeats
+    every frame twice): `frames[cam]` (num_frames, C, H, W) uint8 and `windows[cam]` (num_frames, T) the
+    frame indices of each sample's window (LeRobot's clamped indices). A batch's camera windows are
+    uint8, as `make_dataset`'s datasets yield them; the training loop turns them into floats as
+    lerobot-train's does.
+    """
+
+    def __init__(self, tensors: dict, frames: dict, windows: dict):
+        self.tensors, self.frames, self.windows = tensors, frames, windows
+
+    def __len__(self) -> int:
+        return len(next(iter(self.tensors.values())))
+
+    def keys(self) -> list[str]:
+        return [*self.tensors, *self.frames]
+
+    def __getitem__(self, idx: torch.Tensor) -> dict[str, torch.Tensor]:
+        batch = {k: v[idx] for k, v in self.tensors.items()}
+        for cam, frames in self.frames.items():
+            batch[cam] = frames[self.windows[cam][idx]]  # (B, [T,] C, H, W) uint8
+        return batch
+
+    def state(self) -> dict:
+        return {"tensors": self.tensors, "frames": self.frames, "windows": self.windows}
+
+
+def _decode_videos(dataset, reader, columns: dict) -> dict[str, torch.Tensor]:
+    """{cam: (num_frames, C, H, W)}: every frame of every video camera, decoded once per episode by
+    LeRobot's own reader (`_query_videos`, in the dtype `dataset[i]` gives: uint8 from `make_dataset`)."""
+    cams = dataset.meta.video_keys
+    ep_index, timestamps = columns["episode_index"], columns["timestamp"]
+    decoded = {cam: [] for cam in cams}
+    for ep in torch.unique_consecutive(ep_index).tolist():
+        ts = timestamps[ep_index == ep].tolist()
+        for cam, x in reader._query_videos({cam: ts for cam in cams}, ep).items():  # (T, C, H, W)
+            decoded[cam].append(x.reshape(len(ts), *x.shape[-3:]))
+    return {cam: torch.cat(decoded[cam]) for cam in cams}
+
+
+def materialise(dataset, cache_dir: Path, check: int = 32) -> Samples:
+    """Every frame's training sample (:class:`Samples`), cached on disk per dataset and `delta_timestamps`.
 
     Uses LeRobot's own window logic (the dataset reader's `_get_query_indices`: clamped indices and
     `*_is_pad` flags per `delta_timestamps`) and gathers from the columns read once, instead of
     `dataset[i]`, whose per-key column reads make it O(num_frames) per sample (16 ms a sample at 8k
-    frames here). `check` random samples are compared with `dataset[i]`, so a LeRobot change that made
-    the two differ fails loudly here rather than silently training on other data.
+    frames here); video cameras are decoded once per episode by the reader's `_query_videos` (`dataset[i]`
+    decodes every frame of a window again: ~10 ms a sample of two 96x96 frames here). `check` random
+    samples are compared with `dataset[i]`, so a LeRobot change that made the two differ fails loudly here
+    rather than silently training on other data.
     """
     key = json.dumps([str(dataset.root), dataset.delta_timestamps, dataset.num_frames], sort_keys=True)
     path = cache_dir / f"samples-{hashlib.sha1(key.encode()).hexdigest()[:16]}.pt"
     if path.is_file():
-        return torch.load(path)
-    if dataset.meta.camera_keys:
-        raise ValueError("the benchmark trainer caches state-only datasets; this one has cameras: use lerobot-train")
+        return Samples(**torch.load(path))
+    if dataset.meta.depth_keys or (set(dataset.meta.camera_keys) - set(dataset.meta.video_keys)):
+        raise ValueError(
+            "the benchmark trainer caches state and RGB video features; this dataset has depth or image "
+            "(non-video) cameras: use lerobot-train"
+        )
+    if dataset.image_transforms is not None:
+        raise ValueError("the benchmark trainer cannot cache samples with image_transforms on: use lerobot-train")
     dataset[0]  # loads the reader
     reader = dataset._ensure_reader()
     hf = dataset.hf_dataset
+    cams = list(dataset.meta.video_keys)
     columns = {
         k: torch.stack(list(hf[k])) if isinstance(hf[k][0], torch.Tensor) else torch.as_tensor(hf[k])
         for k in hf.column_names
+        if k not in cams
     }
     abs_index, ep_index = columns["index"].tolist(), columns["episode_index"].tolist()
     windows = {k: [] for k in (reader.delta_indices or {})}
@@ -74,20 +128,29 @@ def materialise(dataset, cache_dir: Path, check: int = 32) -> dict[str, torch.Te
             windows[k].append(query[k])
             pads[k].append(padding[f"{k}_is_pad"])
     first = abs_index[0]  # hf rows are absolute indices offset by the first one (a full dataset: 0)
-    samples = {k: v for k, v in columns.items() if k not in windows}
+    tensors = {k: v for k, v in columns.items() if k not in windows}
+    frame_windows = {}
     for k in windows:
-        samples[k] = columns[k][torch.as_tensor(windows[k]) - first]
-        samples[f"{k}_is_pad"] = torch.stack(pads[k])
+        rows = torch.as_tensor(windows[k]) - first  # (num_frames, T)
+        if k in cams:
+            frame_windows[k] = rows
+        else:
+            tensors[k] = columns[k][rows]
+        tensors[f"{k}_is_pad"] = torch.stack(pads[k])
+    frames = _decode_videos(dataset, reader, columns) if cams else {}
+    for cam in cams:  # a camera without delta_timestamps: each sample is its own frame
+        frame_windows.setdefault(cam, torch.arange(len(abs_index)))
+    samples = Samples(tensors, frames, frame_windows)
     # the check draws from its own generator: the global RNG must reach make_policy as lerobot-train leaves
     # it, whether or not the cache existed (same seed, same initial weights)
     for i in torch.randint(len(dataset), (check,), generator=torch.Generator().manual_seed(0)).tolist():
-        item = dataset[i]
-        for k, v in samples.items():
-            if k in item and not torch.equal(v[i], item[k]):
+        item, cached = dataset[i], samples[torch.tensor([i])]
+        for k, v in cached.items():
+            if k in item and not torch.equal(v[0], item[k]):
                 raise RuntimeError(f"cached sample {i} differs from dataset[{i}] in {k!r}; use lerobot-train")
     cache_dir.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
-    torch.save(samples, tmp)
+    torch.save(samples.state(), tmp)
     tmp.rename(path)  # atomic: a concurrent or interrupted run never reads half a file
     return samples
 
@@ -146,7 +209,10 @@ def train(spec: dict) -> dict:
     policy.train()
     t0 = time.perf_counter()
     for step, idx in zip(range(cfg.steps), batches(sampler, cfg.batch_size), strict=False):
-        batch = pre({k: v[idx] for k, v in samples.items()})
+        batch = samples[idx]
+        for cam in samples.frames:  # as lerobot-train's loop does
+            batch[cam] = batch[cam].to(dtype=torch.float32) / 255.0
+        batch = pre(batch)
         tracker, _ = update_policy(
             tracker, policy, batch, optimizer, cfg.optimizer.grad_clip_norm, accelerator, lr_scheduler
         )
