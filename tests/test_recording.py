@@ -98,6 +98,40 @@ def test_replay_recorded_actions_reproduces_states(which, request):
     env.close()
 
 
+def test_clean_action_labels_record_the_experts_correction_along_the_noisy_path(ring, tmp_path):
+    """Same seeds and noise: the robot goes the same way, but each frame is labelled with the expert's action."""
+    noisy_root, _ = ring
+    record_dataset(
+        "PointMaze_Ring-v3",
+        n_episodes=4,
+        root=tmp_path / "clean",
+        repo_id="t/ring_clean",
+        seed=10,
+        action_noise=0.1,
+        record_noisy_actions=False,
+        progress=False,
+    )
+    noisy = LeRobotDataset("t/ring", root=noisy_root)
+    clean = LeRobotDataset("t/ring_clean", root=tmp_path / "clean")
+    for e in range(4):
+        a, b = episode(noisy, e), episode(clean, e)
+        torch.testing.assert_close(a["observation.state"], b["observation.state"], rtol=0, atol=0)
+        diff = a["action"] - b["action"]  # the executed noise, clipped to the action box
+        assert 0.05 < float(diff.std()) < 0.12, float(diff.std())
+        assert float(b["action"].abs().max()) <= 1.0
+
+
+def test_cli_refuses_clean_action_labels_without_noise():
+    out = subprocess.run(
+        [str(BIN / "ddpm-head-record"), "--task", "PointMaze_Ring-v3", "--record-clean-actions"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=ENV,
+    )
+    assert out.returncode != 0 and "add --action-noise" in out.stderr.strip().splitlines()[-1]
+
+
 def test_refuses_overwrite_then_overwrites_and_appends(tmp_path):
     root = tmp_path / "reach"
     record_dataset("FetchReach-v4", n_episodes=1, root=root, progress=False)

@@ -40,6 +40,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--only-success", action="store_true", help="keep only successful episodes")
     p.add_argument("--max-attempts", type=int, default=None, help="rollouts at most (default 4x episodes)")
     p.add_argument("--action-noise", type=float, default=0.0, help="std of Gaussian noise on expert actions")
+    p.add_argument(
+        "--record-clean-actions",
+        action="store_true",
+        help="with --action-noise: execute the noisy action but record the expert's clean one (DART-style recovery demonstrations)",
+    )
     p.add_argument("--root", default=None, help="dataset folder (default $HF_LEROBOT_HOME/<repo-id>)")
     p.add_argument("--repo-id", default=None, help="dataset repo id (default local/<task>)")
     g = p.add_mutually_exclusive_group()
@@ -108,6 +113,11 @@ def _cell(text: str | None, name: str):
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    if args.record_clean_actions and args.action_noise <= 0:
+        raise SystemExit(
+            "error: --record-clean-actions records the expert's action where --action-noise led the robot; "
+            "add --action-noise (e.g. 0.3)."
+        )
     cfg_kwargs = {
         "obs_type": _obs_type(args),
         "observation_height": args.height,
@@ -149,6 +159,7 @@ def main(argv: list[str] | None = None) -> int:
             seed=args.seed,
             only_success=args.only_success,
             action_noise=args.action_noise,
+            record_noisy_actions=not args.record_clean_actions,
             overwrite=args.overwrite,
             append=args.append,
             max_attempts=args.max_attempts,

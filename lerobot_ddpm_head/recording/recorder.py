@@ -85,10 +85,12 @@ def resolve_expert(task: str, expert) -> Expert:
     return exp
 
 
-def _record_episode(ds, env, exp: Expert, cfg, ep_seed: int, action_noise: float, task: str) -> tuple[int, bool]:
+def _record_episode(
+    ds, env, exp: Expert, cfg, ep_seed: int, action_noise: float, record_noisy: bool, task: str
+) -> tuple[int, bool]:
     """Roll out one episode into ``ds``'s episode buffer (not saved yet); returns ``(frames, success)``."""
     n_frames = 0
-    for step in rollout(env, exp, ep_seed, action_noise=action_noise):
+    for step in rollout(env, exp, ep_seed, action_noise=action_noise, record_noisy=record_noisy):
         ds.add_frame(
             build_frame(
                 cfg,
@@ -132,6 +134,7 @@ def record_dataset(
     seed: int | None = None,
     only_success: bool = False,
     action_noise: float = 0.0,
+    record_noisy_actions: bool = True,
     overwrite: bool = False,
     append: bool = False,
     max_attempts: int | None = None,
@@ -154,7 +157,9 @@ def record_dataset(
             ``$HF_LEROBOT_HOME/<repo_id>``).
         seed: the first episode's ``reset`` seed; episode i uses ``seed + i`` (default 0, or one past the
             largest recorded seed when appending).
-        action_noise: std of Gaussian noise added to expert actions (the noisy action is recorded).
+        action_noise: std of Gaussian noise added to the expert's actions before the env executes them.
+        record_noisy_actions: record the executed (noisy) action; False records the expert's clean action
+            for every state the noise led to (DART-style demonstrations of recovering from off-course states).
         overwrite / append: what to do when ``root`` holds a dataset (default: refuse).
         push_to_hub: upload with ``LeRobotDataset.push_to_hub`` after finalising.
 
@@ -196,7 +201,9 @@ def record_dataset(
     try:
         while summary.saved < n_episodes and summary.attempted < max_attempts:
             ep_seed = seed + summary.attempted
-            n_frames, success = _record_episode(ds, gym_env, exp, cfg, ep_seed, action_noise, task_string)
+            n_frames, success = _record_episode(
+                ds, gym_env, exp, cfg, ep_seed, action_noise, record_noisy_actions, task_string
+            )
             if _keep_or_drop(ds, summary, exp, n_frames, success, only_success):
                 bar.update(1)
             bar.set_postfix(success=f"{100 * summary.success_rate:.0f}%", tried=summary.attempted)
