@@ -103,7 +103,7 @@ def _load_backbone(name: str, weights_path: str | None) -> nn.Module:
 
 class RgbEncoder(nn.Module):
     """Resize (optional) → crop (random in training, centre in eval) → random shift (training only) →
-    trunk → keypoints → linear + ReLU."""
+    trunk → keypoints → linear."""
 
     def __init__(
         self,
@@ -149,7 +149,11 @@ class RgbEncoder(nn.Module):
             )
         self.pool = SpatialSoftmax(fmap.shape[1], fmap.shape[2], fmap.shape[3], num_keypoints)
         self.feature_dim = 2 * num_keypoints
-        self.out = nn.Sequential(nn.Linear(self.feature_dim, self.feature_dim), nn.ReLU())
+        # A linear map of the keypoints, no ReLU after it (Diffusion Policy has one): where a view barely changes
+        # between frames (a fixed maze with a 3 px goal marker) the keypoints are nearly constant at first, every
+        # ReLU unit can settle below zero, and then no gradient ever reaches the trunk again. Measured: a
+        # Medium-from-pixels policy trained with it had all 64 features at exactly 0 on every frame.
+        self.out = nn.Sequential(nn.Linear(self.feature_dim, self.feature_dim))
 
     def _crop(self, x: Tensor, generator: torch.Generator | None) -> Tensor:
         ch, cw = self.crop_shape

@@ -5,8 +5,8 @@ for, builds the policy as `lerobot-train` does (`benchmarking.train`'s parsing, 
 `make_policy`, processors, optimizer, LeRobot's `update_policy`) and times, per batch, median of --reps
 after --warmup, all in this one process on one thread:
 
-* ``load_video``: the batch as lerobot-train's loader assembles it, `dataset[i]` for each sample (AV1
-  decoding of every frame of every window, LeRobot's reader) plus the collate;
+* ``load_dataset``: the batch as lerobot-train's loader assembles it, `dataset[i]` for each sample (AV1
+  decoding, or PNG decoding, of every frame of every window by LeRobot's reader) plus the collate;
 * ``load_cached``: the same batch gathered from the frames decoded once (`benchmarking.train.Samples`,
   the benchmark harness's cache), uint8 -> float as lerobot-train's loop does;
 * ``preprocess``: LeRobot's normaliser pipeline;
@@ -16,7 +16,7 @@ after --warmup, all in this one process on one thread:
 * ``head``: update − encoder (the denoiser at K noise draws, the loss, the optimizer and EMA).
 
     python scripts/benchmark_train_step.py --task PointMaze_Medium-v3-pixels
-    python scripts/benchmark_train_step.py --task FetchReach-v4-pixels --backbones fast_cnn resnet18
+    python scripts/benchmark_train_step.py --task PointMaze_Medium-v3-pixels --dataset-root data/medium_av1 --out ...
 
 Writes benchmarks/train_step_<task>.json. Run with OMP_NUM_THREADS=1.
 """
@@ -51,7 +51,7 @@ def median_ms(fn, reps: int, warmup: int) -> float:
     return 1000 * statistics.median(times)
 
 
-def breakdown(task: str, backbone: str, reps: int, warmup: int, cache_dir: Path) -> dict:
+def breakdown(task: str, backbone: str, reps: int, warmup: int, cache_dir: Path, root: Path | None = None) -> dict:
     from accelerate import Accelerator
     from lerobot.datasets.factory import make_dataset
     from lerobot.optim.factory import make_optimizer_and_scheduler
@@ -66,7 +66,7 @@ def breakdown(task: str, backbone: str, reps: int, warmup: int, cache_dir: Path)
         task_config(task),
         [f"--policy.vision_backbone={backbone}", f"--output_dir={ROOT / 'outputs' / 'train_step'}"],
     )
-    data = ROOT / cfg.dataset.root
+    data = root or ROOT / cfg.dataset.root
     if not (data / "meta" / "info.json").is_file():
         raise SystemExit(f"{task}: no dataset at {data}; record it first (bash scripts/main.sh --task {task})")
     cfg.dataset.root = str(data)
@@ -83,11 +83,12 @@ def breakdown(task: str, backbone: str, reps: int, warmup: int, cache_dir: Path)
     idx = torch.randint(len(dataset), (cfg.batch_size,), generator=generator)
 
     def to_float(batch: dict) -> dict:
-        for cam in cams:
-            batch[cam] = batch[cam].to(dtype=torch.float32) / 255.0
+        for cam in cams:  # video frames come as uint8, PNG images as floats already
+            if batch[cam].dtype == torch.uint8:
+                batch[cam] = batch[cam].to(dtype=torch.float32) / 255.0
         return batch
 
-    def load_video() -> dict:
+    def load_dataset() -> dict:
         items = [dataset[i] for i in idx.tolist()]
         return to_float(default_collate([{k: v for k, v in it.items() if isinstance(v, torch.Tensor)} for it in items]))
 
@@ -116,13 +117,15 @@ def breakdown(task: str, backbone: str, reps: int, warmup: int, cache_dir: Path)
 
     row = {
         "task": task,
+        "dataset": str(data),
+        "frames_stored_as": "video" if dataset.meta.video_keys else "images",
         "backbone": backbone,
         "batch_size": cfg.batch_size,
         "images_per_step": int(images.shape[0]),
         "image_shape": list(images.shape[1:]),
         "noise_draws_per_sample": cfg.policy.noise_samples_per_item,
         "encoder_params": sum(p.numel() for p in encoder.rgb_encoders.parameters()),
-        "load_video_ms": median_ms(load_video, max(3, reps // 4), 1),
+        "load_dataset_ms": median_ms(load_dataset, max(3, reps // 4), 1),
         "load_cached_ms": median_ms(load_cached, reps, warmup),
         "preprocess_ms": median_ms(lambda: pre(dict(raw)), reps, warmup),
         "augment_ms": median_ms(lambda: random_shift(images, pad, generator), reps, warmup) if pad else 0.0,
@@ -130,7 +133,9 @@ def breakdown(task: str, backbone: str, reps: int, warmup: int, cache_dir: Path)
         "update_ms": median_ms(update, reps, warmup),
     }
     row["head_ms"] = row["update_ms"] - row["encoder_ms"]
-    row["steps_per_s_lerobot_train_one_core"] = 1000 / (row["load_video_ms"] + row["preprocess_ms"] + row["update_ms"])
+    row["steps_per_s_lerobot_train_one_core"] = 1000 / (
+        row["load_dataset_ms"] + row["preprocess_ms"] + row["update_ms"]
+    )
     row["steps_per_s_cached"] = 1000 / (row["load_cached_ms"] + row["preprocess_ms"] + row["update_ms"])
     return {k: round(v, 2) if isinstance(v, float) else v for k, v in row.items()}
 
@@ -140,6 +145,7 @@ def main(argv=None) -> int:
     pixel_configs = sorted(c.stem for c in (ROOT / "configs").glob("*-pixels.json"))
     p.add_argument("--task", default="PointMaze_Medium-v3-pixels", choices=pixel_configs)
     p.add_argument("--backbones", nargs="+", default=["fast_cnn", "resnet18"])
+    p.add_argument("--dataset-root", type=Path, help="another recording of the task (default: the config's)")
     p.add_argument("--reps", type=int, default=20)
     p.add_argument("--warmup", type=int, default=3)
     p.add_argument("--out", type=Path)
@@ -147,7 +153,9 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     rows = []
     for backbone in args.backbones:
-        row = breakdown(args.task, backbone, args.reps, args.warmup, ROOT / "outputs" / "benchmark" / "cache")
+        row = breakdown(
+            args.task, backbone, args.reps, args.warmup, ROOT / "outputs" / "benchmark" / "cache", args.dataset_root
+        )
         print(json.dumps(row), flush=True)
         rows.append(row)
     out = args.out or ROOT / "benchmarks" / f"train_step_{args.task}.json"

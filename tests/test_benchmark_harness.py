@@ -65,9 +65,9 @@ def _assert_every_sample_is_the_datasets(samples, dataset) -> None:
             assert torch.equal(v[i], item[k]), (i, k)
 
 
-@pytest.fixture(scope="module")
-def two_camera_video(tmp_path_factory):
-    """FetchReach seen by two 32x32 cameras, AV1 video, 2 episodes of 12 frames: (repo_id, root)."""
+@pytest.fixture(scope="module", params=["video", "png"])
+def two_camera_dataset(tmp_path_factory, request):
+    """FetchReach seen by two 32x32 cameras, AV1 video or PNG images, 2 episodes of 12 frames: (repo_id, root)."""
     from lerobot_ddpm_head.recording.recorder import record_dataset
 
     root = tmp_path_factory.mktemp("cams") / "reach"
@@ -81,13 +81,14 @@ def two_camera_video(tmp_path_factory):
         observation_height=32,
         observation_width=32,
         episode_length=12,
+        use_videos=request.param == "video",
         progress=False,
     )
     return "t/reach_cams", root
 
 
-def _camera_config(tmp_path: Path, two_camera_video) -> Path:
-    repo_id, root = two_camera_video
+def _camera_config(tmp_path: Path, two_camera_dataset) -> Path:
+    repo_id, root = two_camera_dataset
     config = _config(tmp_path, root, repo_id)
     cfg = json.loads(config.read_text())
     cfg["policy"] |= {"mlp_hidden_dim": 64, "fast_cnn_channels": [8, 8, 16, 16], "spatial_softmax_num_keypoints": 8}
@@ -95,12 +96,12 @@ def _camera_config(tmp_path: Path, two_camera_video) -> Path:
     return config
 
 
-def test_cached_camera_samples_are_the_frames_the_video_decodes_to(two_camera_video, tmp_path):
+def test_cached_camera_samples_are_the_frames_dataset_i_gives(two_camera_dataset, tmp_path):
     from lerobot.datasets.factory import make_dataset
 
-    cfg = parse_train_config(_camera_config(tmp_path, two_camera_video), [f"--output_dir={tmp_path / 'o'}"])
+    cfg = parse_train_config(_camera_config(tmp_path, two_camera_dataset), [f"--output_dir={tmp_path / 'o'}"])
     dataset = make_dataset(cfg)
-    assert dataset.meta.video_keys == ["observation.images.front", "observation.images.side"]
+    assert dataset.meta.camera_keys == ["observation.images.front", "observation.images.side"]
     samples = materialise(dataset, tmp_path / "cache", check=0)
     # held once per frame, not once per window
     assert samples.frames["observation.images.side"].shape == (dataset.num_frames, 3, 32, 32)
@@ -184,10 +185,10 @@ def test_the_benchmark_trainer_trains_the_weights_lerobot_train_trains(toy_datas
 
 
 @pytest.mark.slow
-def test_the_benchmark_trainer_trains_lerobot_trains_weights_from_two_cameras(two_camera_video, tmp_path):
+def test_the_benchmark_trainer_trains_lerobot_trains_weights_from_two_cameras(two_camera_dataset, tmp_path):
     """A camera dataset: the harness's decoded frames and lerobot-train's video reads give the same weights
     (the random shift, drawn from the global RNG while training, included)."""
-    config = _camera_config(tmp_path, two_camera_video)
+    config = _camera_config(tmp_path, two_camera_dataset)
     flags = ["--steps=6", "--save_freq=6", "--seed=3"]
     train(
         {

@@ -29,6 +29,19 @@ def test_encoder_gives_2k_features_and_gradients_reach_its_first_layer(backbone,
     assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in enc.modules())  # GroupNorm by default
 
 
+def test_no_output_unit_can_switch_the_trunks_gradient_off():
+    """The output layer is linear: however its units are pushed (here: biases far below zero, where a ReLU
+    would give 0 for every image), the loss still reaches the trunk, and different images give different
+    features."""
+    enc = RgbEncoder((3, 64, 64), backbone="fast_cnn", num_keypoints=16)
+    with torch.no_grad():
+        enc.out[0].bias.fill_(-100.0)
+    out = enc(torch.rand(4, 3, 64, 64))
+    assert out.std(0).max() > 0
+    out.square().sum().backward()
+    assert enc.trunk[0].weight.grad.abs().sum() > 0
+
+
 def test_a_trunk_whose_feature_map_is_one_pixel_is_refused():
     with pytest.raises(ValueError, match=r"images of 32x32 give the resnet18 trunk a 1x1 feature map.*fast_cnn"):
         RgbEncoder((3, 32, 32), backbone="resnet18")

@@ -46,16 +46,17 @@ def parse_train_config(config_path: Path, flags: list[str]):
 class Samples:
     """Every training sample the sampler can yield, held once: ``samples[idx]`` is the batch of `idx`.
 
-    `tensors`: {key: (num_frames, ...)} — states, action chunks, `*_is_pad` flags, indices. A camera stored
-    as video is held as its decoded frames rather than one window per sample (a 2-frame window repeats
-    every frame twice): `frames[cam]` (num_frames, C, H, W) uint8 and `windows[cam]` (num_frames, T) the
-    frame indices of each sample's window (LeRobot's clamped indices). A batch's camera windows are
-    uint8, as `make_dataset`'s datasets yield them; the training loop turns them into floats as
-    lerobot-train's does.
+    `tensors`: {key: (num_frames, ...)} — states, action chunks, `*_is_pad` flags, indices. A camera is held
+    as its frames rather than one window per sample (a 2-frame window repeats every frame twice):
+    `frames[cam]` (num_frames, C, H, W) uint8 and `windows[cam]` (num_frames, T) the frame indices of each
+    sample's window (LeRobot's clamped indices). A video camera's windows come out uint8, as
+    `make_dataset`'s datasets yield them (the training loop turns them into floats as lerobot-train's
+    does); an image (PNG) camera's as the floats `dataset[i]` gives, through `levels[cam]` (256,), the float
+    of each uint8 level in LeRobot's image transform.
     """
 
-    def __init__(self, tensors: dict, frames: dict, windows: dict):
-        self.tensors, self.frames, self.windows = tensors, frames, windows
+    def __init__(self, tensors: dict, frames: dict, windows: dict, levels: dict | None = None):
+        self.tensors, self.frames, self.windows, self.levels = tensors, frames, windows, levels or {}
 
     def __len__(self) -> int:
         return len(next(iter(self.tensors.values())))
@@ -66,11 +67,12 @@ class Samples:
     def __getitem__(self, idx: torch.Tensor) -> dict[str, torch.Tensor]:
         batch = {k: v[idx] for k, v in self.tensors.items()}
         for cam, frames in self.frames.items():
-            batch[cam] = frames[self.windows[cam][idx]]  # (B, [T,] C, H, W) uint8
+            window = frames[self.windows[cam][idx]]  # (B, [T,] C, H, W) uint8
+            batch[cam] = self.levels[cam][window.long()] if cam in self.levels else window
         return batch
 
     def state(self) -> dict:
-        return {"tensors": self.tensors, "frames": self.frames, "windows": self.windows}
+        return {"tensors": self.tensors, "frames": self.frames, "windows": self.windows, "levels": self.levels}
 
 
 def _decode_videos(dataset, reader, columns: dict) -> dict[str, torch.Tensor]:
@@ -84,6 +86,28 @@ def _decode_videos(dataset, reader, columns: dict) -> dict[str, torch.Tensor]:
         for cam, x in reader._query_videos({cam: ts for cam in cams}, ep).items():  # (T, C, H, W)
             decoded[cam].append(x.reshape(len(ts), *x.shape[-3:]))
     return {cam: torch.cat(decoded[cam]) for cam in cams}
+
+
+def _read_images(hf, cams: list[str], chunk: int = 1000) -> tuple[dict, dict]:
+    """Every frame of every image (PNG) camera as uint8, with the level table back to LeRobot's floats.
+
+    Returns ({cam: (num_frames, C, H, W) uint8}, {cam: (256,) float32}); refuses frames that are not
+    `level / 255` floats (the table would not give `dataset[i]` back).
+    """
+    frames, levels = {}, {}
+    for cam in cams:
+        parts, table, seen = [], torch.zeros(256), torch.zeros(256, dtype=torch.bool)
+        for start in range(0, len(hf), chunk):
+            x = torch.stack(hf[start : start + chunk][cam])  # (n, C, H, W) float in [0, 1]
+            u8 = (x * 255).round().to(torch.uint8)
+            table[u8.flatten().long()] = x.flatten()
+            seen[u8.flatten().long()] = True
+            if not torch.equal(table[u8.long()], x):
+                raise RuntimeError(f"{cam}: the frames are not uint8 levels / 255; use lerobot-train")
+            parts.append(u8)
+        table[~seen] = torch.arange(256, dtype=table.dtype)[~seen] / 255  # levels no frame has: never read
+        frames[cam], levels[cam] = torch.cat(parts), table
+    return frames, levels
 
 
 def materialise(dataset, cache_dir: Path, check: int = 32) -> Samples:
@@ -101,17 +125,18 @@ def materialise(dataset, cache_dir: Path, check: int = 32) -> Samples:
     path = cache_dir / f"samples-{hashlib.sha1(key.encode()).hexdigest()[:16]}.pt"
     if path.is_file():
         return Samples(**torch.load(path))
-    if dataset.meta.depth_keys or (set(dataset.meta.camera_keys) - set(dataset.meta.video_keys)):
-        raise ValueError(
-            "the benchmark trainer caches state and RGB video features; this dataset has depth or image "
-            "(non-video) cameras: use lerobot-train"
-        )
+    if dataset.meta.depth_keys:
+        raise ValueError("the benchmark trainer caches RGB cameras; this dataset has depth maps: use lerobot-train")
     if dataset.image_transforms is not None:
         raise ValueError("the benchmark trainer cannot cache samples with image_transforms on: use lerobot-train")
     dataset[0]  # loads the reader
     reader = dataset._ensure_reader()
     hf = dataset.hf_dataset
-    cams = list(dataset.meta.video_keys)
+    videos, images = (
+        list(dataset.meta.video_keys),
+        [k for k in dataset.meta.camera_keys if k not in dataset.meta.video_keys],
+    )
+    cams = videos + images
     columns = {
         k: torch.stack(list(hf[k])) if isinstance(hf[k][0], torch.Tensor) else torch.as_tensor(hf[k])
         for k in hf.column_names
@@ -137,10 +162,12 @@ def materialise(dataset, cache_dir: Path, check: int = 32) -> Samples:
         else:
             tensors[k] = columns[k][rows]
         tensors[f"{k}_is_pad"] = torch.stack(pads[k])
-    frames = _decode_videos(dataset, reader, columns) if cams else {}
+    frames = _decode_videos(dataset, reader, columns) if videos else {}
+    image_frames, levels = _read_images(hf, images) if images else ({}, {})
+    frames |= image_frames
     for cam in cams:  # a camera without delta_timestamps: each sample is its own frame
         frame_windows.setdefault(cam, torch.arange(len(abs_index)))
-    samples = Samples(tensors, frames, frame_windows)
+    samples = Samples(tensors, frames, frame_windows, levels)
     # the check draws from its own generator: the global RNG must reach make_policy as lerobot-train leaves
     # it, whether or not the cache existed (same seed, same initial weights)
     for i in torch.randint(len(dataset), (check,), generator=torch.Generator().manual_seed(0)).tolist():
@@ -210,8 +237,9 @@ def train(spec: dict) -> dict:
     t0 = time.perf_counter()
     for step, idx in zip(range(cfg.steps), batches(sampler, cfg.batch_size), strict=False):
         batch = samples[idx]
-        for cam in samples.frames:  # as lerobot-train's loop does
-            batch[cam] = batch[cam].to(dtype=torch.float32) / 255.0
+        for cam in samples.frames:  # as lerobot-train's loop does (video frames come as uint8)
+            if batch[cam].dtype == torch.uint8:
+                batch[cam] = batch[cam].to(dtype=torch.float32) / 255.0
         batch = pre(batch)
         tracker, _ = update_policy(
             tracker, policy, batch, optimizer, cfg.optimizer.grad_clip_norm, accelerator, lr_scheduler
