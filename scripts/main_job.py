@@ -49,10 +49,7 @@ def record_flags(env: dict) -> list[str]:
     obs_type = env.get("obs_type", "state")
     if obs_type == "state":
         return []
-    # PNG frames (lossless), not AV1 video: the policy then trains on exactly what the camera renders when it is
-    # evaluated. AV1 at LeRobot's CRF 30 and 4:2:0 chroma smears a 2-3 px goal marker (measured on Medium from
-    # pixels: 222 pixels of a 64x64 frame off by > 0.1, and a goal read from the frames 3x as far off on renders)
-    flags = ["--obs-type", obs_type, "--images"]
+    flags = ["--obs-type", obs_type]
     flags += ["--height", str(env.get("observation_height", 96)), "--width", str(env.get("observation_width", 96))]
     if env.get("cameras"):
         flags += ["--cameras", ",".join(env["cameras"])]

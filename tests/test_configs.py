@@ -53,7 +53,6 @@ def test_main_job_records_what_the_config_observes(path):
     assert (args.obs_type or "state") == env.get("obs_type", "state")
     if args.obs_type is not None:
         assert (args.height, args.width) == (env.get("observation_height", 96), env.get("observation_width", 96))
-        assert args.images, "camera datasets are recorded lossless (PNG): the policy trains on what it will see"
 
 
 @pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.stem)
