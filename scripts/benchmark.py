@@ -19,6 +19,7 @@ benchmark_summary.md (ours against each peer, the README's table) and benchmarks
     python scripts/benchmark.py                                   # everything: 4 tasks x every peer x 3 seeds
     python scripts/benchmark.py --tasks PointMaze_Ring-v3 --policies ddpm_head act --seeds 1000
     python scripts/benchmark.py --sampler-axis --guidance-axis    # + the axes on the ring maze
+    python scripts/benchmark.py --tasks PointMaze_Medium-v3-pixels --policies ddpm_head diffusion_x0 --episodes 50
     python scripts/benchmark.py --report-only                     # re-draw from the runs already done
 
 Run with OMP_NUM_THREADS=1 (one core per run) and MUJOCO_GL=egl.

@@ -31,7 +31,7 @@ BIN = Path(sys.executable).parent
 TASKS = sorted(p.stem for p in (ROOT / "configs").glob("*.json"))
 DEFAULT_TASK = "PointMaze_Ring-v3"
 # Demonstrations each config was tuned with (successful expert episodes; README's table).
-DEMOS = {"FetchPush-v4": 200, "FetchPickAndPlace-v4": 200}
+DEMOS = {"FetchPush-v4": 200, "FetchPickAndPlace-v4": 200, "FetchPush-v4-pixels": 200}
 DEFAULT_DEMOS = 100
 STEP_LINE = re.compile(r"step:(\d+\S*) .*?loss:([0-9.eE+-]+)")
 # what the training loss is the MSE of, by `prediction_type`
