@@ -121,7 +121,8 @@ def materialise(dataset, cache_dir: Path, check: int = 32) -> Samples:
     samples are compared with `dataset[i]`, so a LeRobot change that made the two differ fails loudly here
     rather than silently training on other data.
     """
-    key = json.dumps([str(dataset.root), dataset.delta_timestamps, dataset.num_frames], sort_keys=True)
+    # "frames": the cache layout with camera frames (a cache of the earlier tensors-only layout is not reused)
+    key = json.dumps(["frames", str(dataset.root), dataset.delta_timestamps, dataset.num_frames], sort_keys=True)
     path = cache_dir / f"samples-{hashlib.sha1(key.encode()).hexdigest()[:16]}.pt"
     if path.is_file():
         return Samples(**torch.load(path))
