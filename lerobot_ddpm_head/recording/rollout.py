@@ -37,10 +37,11 @@ def rollout(env, expert, seed: int, *, action_noise: float = 0.0, record_noisy: 
     obs, _ = env.reset(seed=seed)
     expert.reset(env, _expert_obs(env, obs), rng)
     while True:
-        clean = np.clip(expert.act(_expert_obs(env, obs)), -1.0, 1.0).astype(np.float32)
+        raw = expert.act(_expert_obs(env, obs))
+        clean = np.clip(raw, -1.0, 1.0).astype(np.float32)
         action = clean
         if action_noise > 0:
-            action = np.clip(clean + rng.normal(0.0, action_noise, size=clean.shape), -1.0, 1.0).astype(np.float32)
+            action = np.clip(raw + rng.normal(0.0, action_noise, size=raw.shape), -1.0, 1.0).astype(np.float32)
         next_obs, reward, terminated, truncated, info = env.step(action)
         done = bool(terminated or truncated)
         yield Step(obs, action if record_noisy else clean, reward, done, info)
