@@ -68,7 +68,7 @@ class Run:
 
 def record(task: str) -> None:
     """The task's dataset where its config looks for it, recorded as the main job does if it is missing."""
-    from main_job import DEFAULT_DEMOS, DEMOS, record_flags
+    from main_job import DEFAULT_DEMOS, DEMOS, RECORD_EXTRA, record_flags
 
     cfg = json.loads(task_config(task).read_text())
     data = ROOT / cfg["dataset"]["root"]
@@ -77,7 +77,7 @@ def record(task: str) -> None:
     env_task = cfg["env"]["task"]
     cmd = [str(Path(sys.executable).parent / "ddpm-head-record"), "--task", env_task, "--episodes", str(DEMOS.get(task, DEFAULT_DEMOS)),
            "--root", str(data), "--repo-id", cfg["dataset"]["repo_id"], "--only-success", "--no-progress",
-           *record_flags(cfg["env"])]  # fmt: skip
+           *record_flags(cfg["env"]), *RECORD_EXTRA.get(task, [])]  # fmt: skip
     print("$", " ".join(cmd), flush=True)
     subprocess.run(cmd, check=True)
 

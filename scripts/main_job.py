@@ -31,7 +31,11 @@ BIN = Path(sys.executable).parent
 TASKS = sorted(p.stem for p in (ROOT / "configs").glob("*.json"))
 DEFAULT_TASK = "PointMaze_Ring-v3"
 # Demonstrations each config was tuned with (successful expert episodes; README's table).
-DEMOS = {"FetchPush-v4": 200, "FetchPickAndPlace-v4": 200, "FetchPush-v4-pixels": 200}
+DEMOS = {"FetchPush-v4": 200, "FetchPickAndPlace-v4": 200, "FetchPush-v4-pixels": 200, "FetchReach-v4-pixels": 300}
+# Recorder flags a config was tuned with beyond what its env observes: Reach from its cameras learns from
+# DART demonstrations (the expert arrives in ~5 of 50 steps, so clean demonstrations hold few frames that
+# show how the goal's position sets the action).
+RECORD_EXTRA = {"FetchReach-v4-pixels": ["--action-noise", "0.5", "--record-clean-actions"]}
 DEFAULT_DEMOS = 100
 STEP_LINE = re.compile(r"step:(\d+\S*) .*?loss:([0-9.eE+-]+)")
 # what the training loss is the MSE of, by `prediction_type`
@@ -247,7 +251,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"reusing the dataset already in {data} (delete it, or pass --data-root, to record anew)")
     else:
         run([str(BIN / "ddpm-head-record"), "--task", env_task, "--episodes", str(args.episodes),
-             "--root", str(data), "--repo-id", repo_id, "--only-success", *record_flags(cfg["env"])],
+             "--root", str(data), "--repo-id", repo_id, "--only-success", *record_flags(cfg["env"]),
+             *RECORD_EXTRA.get(args.task, [])],
             log=run_dir / "record.log")  # fmt: skip
     timings["record"] = time.perf_counter() - t0
 

@@ -41,6 +41,12 @@ def test_main_job_default_and_demo_counts_name_existing_configs():
     job = _main_job()  # job.TASKS is the same glob of configs/, so only what is written by hand is checked
     assert job.DEFAULT_TASK in job.TASKS
     assert set(job.DEMOS) <= set(job.TASKS), "a demonstration count for a task without a config"
+    assert set(job.RECORD_EXTRA) <= set(job.TASKS), "recorder flags for a task without a config"
+    for task, extra in job.RECORD_EXTRA.items():  # the recorder takes them
+        from lerobot_ddpm_head.recording.cli import build_parser
+
+        env = json.loads((ROOT / "configs" / f"{task}.json").read_text())["env"]
+        build_parser().parse_args(["--task", env["task"], *job.record_flags(env), *extra])
 
 
 @pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.stem)
