@@ -27,28 +27,16 @@ import argparse
 import json
 import os
 import platform
-import statistics
 import sys
-import time
 from pathlib import Path
 
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from benchmark_latency import median_ms  # noqa: E402
 from benchmarking.peers import ROOT, task_config  # noqa: E402
 from benchmarking.train import materialise, parse_train_config  # noqa: E402
-
-
-def median_ms(fn, reps: int, warmup: int) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1000 * statistics.median(times)
 
 
 def breakdown(task: str, backbone: str, reps: int, warmup: int, cache_dir: Path, root: Path | None = None) -> dict:

@@ -61,9 +61,6 @@ class Samples:
     def __len__(self) -> int:
         return len(next(iter(self.tensors.values())))
 
-    def keys(self) -> list[str]:
-        return [*self.tensors, *self.frames]
-
     def __getitem__(self, idx: torch.Tensor) -> dict[str, torch.Tensor]:
         batch = {k: v[idx] for k, v in self.tensors.items()}
         for cam, frames in self.frames.items():
