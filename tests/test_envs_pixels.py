@@ -188,6 +188,56 @@ def test_pointmaze_video_dataset(tmp_path):
     assert float(item["observation.images.top"].std()) > 0.05  # a picture, not a blank frame
 
 
+def _first_frames(root, repo_id, key):
+    """Each episode's first camera frame as stored, uint8 HWC."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset(repo_id, root=root)
+    starts = [int(i) for i in ds.meta.episodes["dataset_from_index"]]
+    return [(ds[i][key].permute(1, 2, 0).numpy() * 255).round().astype(np.int16) for i in starts]
+
+
+def test_lossless_video_keeps_every_pixel_of_the_render_and_appending_keeps_the_codec(tmp_path):
+    from lerobot_ddpm_head.recording.recorder import record_dataset
+
+    kwargs = dict(obs_type="pixels_agent_pos", episode_length=6, observation_height=64, observation_width=64)
+    root = tmp_path / "ll"
+    record_dataset("PointMaze_Medium-v3", n_episodes=1, root=root, repo_id="t/ll", video_codec="lossless",
+                   progress=False, **kwargs)  # fmt: skip
+    record_dataset("PointMaze_Medium-v3", n_episodes=1, root=root, repo_id="t/ll", append=True, progress=False,
+                   **kwargs)  # fmt: skip
+    info = json.loads((root / "meta" / "info.json").read_text())["features"]["observation.images.top"]["info"]
+    assert (info["video.codec"], info["video.pix_fmt"], info["video.crf"]) == ("h264", "yuv444p", 0)
+    env = config_for_task("PointMaze_Medium-v3", **kwargs).make()
+    try:
+        renders = [env.reset(seed=s)[0]["pixels"]["top"].astype(np.int16) for s in (0, 1)]
+    finally:
+        env.close()
+    stored = _first_frames(root, "t/ll", "observation.images.top")
+    # both episodes (the appended one too): at most 2/255 from the render -- the RGB -> YUV 4:4:4 rounding
+    assert max(int(np.abs(a - b).max()) for a, b in zip(stored, renders, strict=True)) <= 2
+    # LeRobot's default AV1 moves the goal marker's pixels much further
+    av1 = tmp_path / "av1"
+    record_dataset("PointMaze_Medium-v3", n_episodes=1, root=av1, repo_id="t/av1", progress=False, **kwargs)
+    assert np.abs(_first_frames(av1, "t/av1", "observation.images.top")[0] - renders[0]).max() > 20
+
+
+def test_cli_refuses_a_video_codec_for_png_frames():
+    from lerobot_ddpm_head.recording.cli import main
+
+    with pytest.raises(SystemExit, match="drop --images/--no-video or --video-codec"):
+        main(["--task", "PointMaze_Ring-v3", "--images", "--video-codec", "lossless"])
+
+
+def test_an_unknown_video_codec_is_refused_before_anything_is_written(tmp_path):
+    from lerobot_ddpm_head.recording.recorder import record_dataset
+
+    with pytest.raises(ValueError, match="is not one of \\['av1', 'lossless'\\]: pick one"):
+        record_dataset("PointMaze_Ring-v3", n_episodes=1, root=tmp_path / "x", video_codec="h265", progress=False,
+                       obs_type="pixels_agent_pos")  # fmt: skip
+    assert not (tmp_path / "x").exists()
+
+
 @pytest.mark.slow
 def test_lerobot_eval_runs_a_policy_built_from_the_two_camera_dataset(push_pixels, tmp_path):
     from helpers import save_tiny_act

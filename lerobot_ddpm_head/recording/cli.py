@@ -2,7 +2,8 @@
 
 ddpm-head-record --task PointMaze_Ring-v3 --episodes 100 --root data/ring --repo-id me/ring
 ddpm-head-record --task FetchPush-v4 --episodes 200 --camera --only-success --action-noise 0.05
-ddpm-head-record --task FetchPush-v4 --episodes 200 --obs-type pixels_agent_pos --cameras front,side
+ddpm-head-record --task FetchPush-v4 --episodes 200 --obs-type pixels_agent_pos --cameras front,side \
+    --video-codec lossless
 """
 
 from __future__ import annotations
@@ -74,6 +75,13 @@ def build_parser() -> argparse.ArgumentParser:
         f"default: {'video' if DEFAULT_VIDEO else 'images'}",
     )
     p.add_argument("--images", action="store_true", help="the same as --no-video")
+    p.add_argument(
+        "--video-codec",
+        choices=("av1", "lossless"),
+        default=None,
+        help="how video frames are compressed: av1 (LeRobot's default, SVT-AV1 CRF 30 4:2:0) or lossless "
+        "(H.264 CRF 0 4:4:4: keeps few-pixel markers; 2x the files); default av1",
+    )
     p.add_argument("--episode-length", type=int, default=None, help="steps per episode (default: the task's)")
     p.add_argument("--maze-map", default=None, help="PointMaze layout as JSON, e.g. '[[1,1,1],[1,0,1],...]'")
     p.add_argument("--start-cell", default=None, help="PointMaze start cell 'row,col'")
@@ -95,9 +103,13 @@ def _obs_type(args) -> str:
 def _use_videos(args) -> bool:
     if args.images and args.video:
         raise SystemExit("error: --images and --video exclude each other: pass one of them.")
-    if args.images:
-        return False
-    return DEFAULT_VIDEO if args.video is None else args.video
+    use_videos = False if args.images else (DEFAULT_VIDEO if args.video is None else args.video)
+    if args.video_codec is not None and not use_videos:
+        raise SystemExit(
+            f"error: --video-codec {args.video_codec} compresses videos, but frames are stored as PNG images "
+            "here: drop --images/--no-video or --video-codec."
+        )
+    return use_videos
 
 
 def _cell(text: str | None, name: str):
@@ -164,6 +176,7 @@ def main(argv: list[str] | None = None) -> int:
             append=args.append,
             max_attempts=args.max_attempts,
             use_videos=_use_videos(args),
+            video_codec=args.video_codec or "av1",
             push_to_hub=args.push_to_hub,
             private=args.private,
             progress=not args.no_progress,

@@ -31,6 +31,35 @@ class DatasetExistsError(FileExistsError):
     pass
 
 
+# How camera frames are compressed when they are stored as video. "av1" is LeRobot's default (SVT-AV1, CRF 30,
+# 4:2:0 chroma): small files, but it moves a 3-pixel marker's colour by up to 0.57. "lossless" is H.264 at
+# CRF 0 with full 4:4:4 chroma: every pixel within 2/255 of the render, decoded as fast as AV1, files twice
+# as large (measured in docs/envs_and_recording.md).
+VIDEO_CODECS: dict[str, dict] = {
+    "av1": {},
+    "lossless": {"vcodec": "h264", "pix_fmt": "yuv444p", "crf": 0},
+}
+
+
+def rgb_encoder_config(video_codec: str):
+    """LeRobot's ``RGBEncoderConfig`` for a name in :data:`VIDEO_CODECS`."""
+    from lerobot.configs.video import RGBEncoderConfig
+
+    if video_codec not in VIDEO_CODECS:
+        raise ValueError(f"video_codec={video_codec!r} is not one of {sorted(VIDEO_CODECS)}: pick one of them.")
+    return RGBEncoderConfig(**VIDEO_CODECS[video_codec])
+
+
+def stored_rgb_encoder(meta):
+    """The ``RGBEncoderConfig`` a dataset's first video feature was written with (None without videos), so
+    that appended episodes are compressed like the ones already there."""
+    from lerobot.configs.video import RGBEncoderConfig
+
+    for key in meta.video_keys:
+        return RGBEncoderConfig.from_video_info(meta.features[key].get("info"))
+    return None
+
+
 def dataset_features(cfg, use_videos: bool = True) -> dict:
     """The EnvConfig's features (after LeRobot's renaming) plus :data:`EXTRA_FEATURES`."""
     return {**cfg.dataset_features(use_videos=use_videos), **EXTRA_FEATURES}
@@ -100,13 +129,18 @@ def open_dataset(
     overwrite: bool = False,
     append: bool | None = False,
     use_videos: bool = True,
+    video_codec: str = "av1",
 ):
     """A writable LeRobotDataset at ``root``: resumed (``append``, after checking that it holds the same
-    features at the same fps) or created. ``append=None``: appending is not offered (no hint about it)."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    features at the same fps; new videos use the codec already stored) or created (videos compressed with
+    ``video_codec``, a name in :data:`VIDEO_CODECS`). ``append=None``: appending is not offered."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
 
+    encoder = rgb_encoder_config(video_codec)
     if prepare_root(root, overwrite=overwrite, append=append):
-        ds = LeRobotDataset.resume(repo_id, root=root)
+        ds = LeRobotDataset.resume(
+            repo_id, root=root, rgb_encoder=stored_rgb_encoder(LeRobotDatasetMetadata(repo_id, root=root))
+        )
         have = {k: (v["dtype"], tuple(v["shape"])) for k, v in ds.meta.features.items() if k in features}
         want = {k: (v["dtype"], tuple(v["shape"])) for k, v in features.items()}
         if have != want or ds.meta.fps != cfg.fps:
@@ -117,7 +151,13 @@ def open_dataset(
             )
         return ds
     return LeRobotDataset.create(
-        repo_id=repo_id, fps=cfg.fps, features=features, root=root, robot_type=cfg.family, use_videos=use_videos
+        repo_id=repo_id,
+        fps=cfg.fps,
+        features=features,
+        root=root,
+        robot_type=cfg.family,
+        use_videos=use_videos,
+        rgb_encoder=encoder,
     )
 
 

@@ -139,6 +139,7 @@ def record_dataset(
     append: bool = False,
     max_attempts: int | None = None,
     use_videos: bool = True,
+    video_codec: str = "av1",
     push_to_hub: bool = False,
     private: bool = False,
     progress: bool = True,
@@ -161,6 +162,8 @@ def record_dataset(
         record_noisy_actions: record the executed (noisy) action; False records the expert's clean action
             for every state the noise led to (DART-style demonstrations of recovering from off-course states).
         overwrite / append: what to do when ``root`` holds a dataset (default: refuse).
+        use_videos / video_codec: camera frames as video (compressed with ``"av1"``, LeRobot's default, or
+            ``"lossless"``, H.264 4:4:4 CRF 0 for small markers) or as PNG images.
         push_to_hub: upload with ``LeRobotDataset.push_to_hub`` after finalising.
 
     Returns the finalised LeRobotDataset (reload it with ``LeRobotDataset(repo_id, root=root)`` to read).
@@ -189,6 +192,7 @@ def record_dataset(
         overwrite=overwrite,
         append=append,
         use_videos=use_videos,
+        video_codec=video_codec,
     )
     if seed is None:
         seed = next_seed(root) if append else 0
