@@ -35,7 +35,15 @@ DEMOS = {"FetchPush-v4": 200, "FetchPickAndPlace-v4": 200, "FetchPush-v4-pixels"
 # Recorder flags a config was tuned with beyond what its env observes: Reach from its cameras learns from
 # DART demonstrations (the expert arrives in ~5 of 50 steps, so clean demonstrations hold few frames that
 # show how the goal's position sets the action).
-RECORD_EXTRA = {"FetchReach-v4-pixels": ["--action-noise", "0.5", "--record-clean-actions"]}
+# Every camera config stores its frames losslessly: LeRobot's AV1 at CRF 30 moves the 3-pixel markers that carry
+# the goal, and a policy trained on those frames is evaluated on the renders.
+LOSSLESS = ["--video-codec", "lossless"]
+RECORD_EXTRA = {
+    "PointMaze_Ring-v3-pixels": LOSSLESS,
+    "PointMaze_Medium-v3-pixels": LOSSLESS,
+    "FetchPush-v4-pixels": LOSSLESS,
+    "FetchReach-v4-pixels": [*LOSSLESS, "--action-noise", "0.5", "--record-clean-actions"],
+}
 DEFAULT_DEMOS = 100
 STEP_LINE = re.compile(r"step:(\d+\S*) .*?loss:([0-9.eE+-]+)")
 # what the training loss is the MSE of, by `prediction_type`

@@ -47,6 +47,11 @@ def test_main_job_default_and_demo_counts_name_existing_configs():
 
         env = json.loads((ROOT / "configs" / f"{task}.json").read_text())["env"]
         build_parser().parse_args(["--task", env["task"], *job.record_flags(env), *extra])
+    for task in job.TASKS:  # camera configs record lossless video (AV1 moves their few-pixel markers)
+        env = json.loads((ROOT / "configs" / f"{task}.json").read_text())["env"]
+        if env.get("obs_type") == "pixels_agent_pos":
+            extra = job.RECORD_EXTRA.get(task, [])
+            assert "--video-codec" in extra and extra[extra.index("--video-codec") + 1] == "lossless", task
 
 
 @pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.stem)
