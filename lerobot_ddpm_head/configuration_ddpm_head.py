@@ -96,8 +96,11 @@ class DdpmHeadConfig(PreTrainedConfig):
     spatial_softmax_num_keypoints: int = 32
     use_separate_rgb_encoder_per_camera: bool = False
     # DrQ's random shift, training only: pad each image by this many pixels (replicating the border) and crop
-    # it back at a random offset per sample (after resize_shape/crop_shape); 0 turns it off.
-    random_shift_pad: int = 4
+    # it back at a random offset per sample (after resize_shape/crop_shape). Off by default: with a fixed
+    # camera the image's coordinates are the world's, and a shift of a few pixels moves the goal against the
+    # robot's own (unshifted) position in `observation.state` -- PointMaze_Medium from pixels: 62 % with a
+    # 4-pixel shift, 96 % without (docs/configs_results.md). Turn it on for cameras that move.
+    random_shift_pad: int = 0
 
     # ---------------------------------------------------------------- denoiser network
     # "mlp": a FiLM-conditioned residual MLP over the flattened chunk (fast on CPU);

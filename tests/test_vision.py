@@ -130,17 +130,17 @@ def test_shared_encoder_batches_the_cameras_as_encoding_them_one_by_one_would():
 def test_state_only_policies_do_not_depend_on_the_vision_fields():
     names = lambda p: {k: tuple(v.shape) for k, v in p.state_dict().items()}  # noqa: E731
     base = DdpmHeadPolicy(make_config())
-    for kw in ({"vision_backbone": "resnet18"}, {"random_shift_pad": 0}, {"fast_cnn_channels": (8,)}):
+    for kw in ({"vision_backbone": "resnet18"}, {"random_shift_pad": 4}, {"fast_cnn_channels": (8,)}):
         assert names(DdpmHeadPolicy(make_config(**kw))) == names(base)
     assert not any("rgb" in k for k in names(base))
 
 
 def test_save_and_load_of_a_two_camera_policy_is_exact(tmp_path):
     cams = ("observation.images.front", "observation.images.wrist")
-    policy = DdpmHeadPolicy(image_config(cams, use_separate_rgb_encoder_per_camera=True)).eval()
+    policy = DdpmHeadPolicy(image_config(cams, use_separate_rgb_encoder_per_camera=True, random_shift_pad=3)).eval()
     policy.save_pretrained(tmp_path)
     loaded = DdpmHeadPolicy.from_pretrained(tmp_path).eval()
-    assert loaded.config.vision_backbone == "fast_cnn" and loaded.config.random_shift_pad == 4
+    assert loaded.config.vision_backbone == "fast_cnn" and loaded.config.random_shift_pad == 3
     obs = {"observation.state": torch.randn(1, 2, 4), **{k: torch.rand(1, 2, 3, 32, 32) for k in cams}}
     noise = torch.randn(1, policy.config.horizon, 2)
     assert torch.equal(policy.predict_action_chunk(obs, noise=noise), loaded.predict_action_chunk(obs, noise=noise))

@@ -79,8 +79,9 @@ def env_spec(task: str) -> tuple[str, dict]:
 
 def image_flags(peer: str, task: str) -> list[str]:
     """A LeRobot peer's image path on a camera task: its ResNet-18 trunk (the config's `vision_backbone`,
-    fast_cnn, is ddpm_head's) and, for `diffusion`, a crop of 7/8 of the view (its default, 84x84, is for
-    96x96 views)."""
+    fast_cnn, is ddpm_head's) and, for `diffusion`, a crop the size of the view. Its default random crop
+    (84x84 of 96x96) shifts the image against the robot's own position in `observation.state`, as
+    ddpm_head's random shift does (which costs Medium from pixels 96 -> 62 %); so neither policy shifts."""
     _, fields = env_spec(task)
     policy_type = next((f.split("=")[1] for f in PEERS[peer] if f.startswith("--policy.type=")), "ddpm_head")
     if fields.get("obs_type", "state") == "state" or policy_type == "ddpm_head":
@@ -88,7 +89,7 @@ def image_flags(peer: str, task: str) -> list[str]:
     out = ["--policy.vision_backbone=resnet18"]
     if policy_type == "diffusion":
         h, w = fields.get("observation_height", 96), fields.get("observation_width", 96)
-        out.append(f"--policy.crop_shape=[{h * 7 // 8},{w * 7 // 8}]")
+        out.append(f"--policy.crop_shape=[{h},{w}]")
     return out
 
 
