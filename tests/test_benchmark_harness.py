@@ -91,7 +91,12 @@ def _camera_config(tmp_path: Path, two_camera_dataset) -> Path:
     repo_id, root = two_camera_dataset
     config = _config(tmp_path, root, repo_id)
     cfg = json.loads(config.read_text())
-    cfg["policy"] |= {"mlp_hidden_dim": 64, "fast_cnn_channels": [8, 8, 16, 16], "spatial_softmax_num_keypoints": 8}
+    cfg["policy"] |= {
+        "mlp_hidden_dim": 64,
+        "fast_cnn_channels": [8, 8, 16, 16],
+        "spatial_softmax_num_keypoints": 8,
+        "random_shift_pad": 2,
+    }  # the shift (off by default) draws from the training RNG: include it
     config.write_text(json.dumps(cfg))
     return config
 
