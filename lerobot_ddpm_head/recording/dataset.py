@@ -55,9 +55,8 @@ def stored_rgb_encoder(meta):
     that appended episodes are compressed like the ones already there."""
     from lerobot.configs.video import RGBEncoderConfig
 
-    for key in meta.video_keys:
-        return RGBEncoderConfig.from_video_info(meta.features[key].get("info"))
-    return None
+    key = next(iter(meta.video_keys), None)
+    return None if key is None else RGBEncoderConfig.from_video_info(meta.features[key].get("info"))
 
 
 def dataset_features(cfg, use_videos: bool = True) -> dict:
