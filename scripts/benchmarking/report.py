@@ -193,13 +193,13 @@ def report(work: Path, out: Path, n_chunks: int, command: str, machine: dict) ->
     out.write_text(json.dumps(result, indent=2))
     (out.with_suffix(".md")).write_text(markdown(rows, axes))
     out.with_name(out.stem + "_summary.md").write_text(summary_markdown(rows))
-    plot_success(rows, out.with_name("benchmark_success.png"))
+    plot_success(rows, out.with_name(f"{out.stem}_success.png"))
     for field in ("sampler", "guidance_scale"):
         these = {k: a for k, a in axes.items() if k.endswith("/" + field)}
         if these:
-            plot_axis(field, these, out.with_name(f"benchmark_{field}_axis.png"))
+            plot_axis(field, these, out.with_name(f"{out.stem}_{field}_axis.png"))
     if chunks:
-        plot_chunks(chunks, out.with_name("benchmark_ring_chunks.png"))
+        plot_chunks(chunks, out.with_name(f"{out.stem}_ring_chunks.png"))
     print(markdown(rows, axes))
     print(f"saved {out}")
     return result
