@@ -18,8 +18,8 @@ denoiser that returns a fixed tensor, so that only the step's tensor ops and the
 The observation/action sizes are the ring maze's (state 4, goal 2, action 2); no dataset is needed.
 
 Image rows: the same chunk with one camera (`observation.images.front`, 3x96x96) beside the state, image
-encoding included: ddpm_head with its fast CNN and with ResNet-18, LeRobot diffusion's ResNet-18 path and
-LeRobot ACT with images (both with random weights: nothing is downloaded). A last table gives the image
+encoding included: ddpm_head with its fast CNN and with ResNet-18 (and with the FetchPush-v4-pixels config's
+encoder on two 64x64 cameras), LeRobot diffusion's ResNet-18 path and LeRobot ACT with images (both with random weights: nothing is downloaded). A last table gives the image
 encoders' training cost, one optimiser step of the whole policy (forward, backward, AdamW) on a batch of
 64 samples x n_obs_steps 2 x n cameras, at 64x64 and 96x96, and the cost of encoding 2 frames at batch 1.
 """
@@ -93,7 +93,8 @@ def obs_batch(n_obs_steps: int, cameras: int = 0, size: int = 96) -> dict[str, t
 
 
 def image_rows(calls: int, warmup: int) -> list[dict]:
-    """One chunk (batch 1, DDIM-10 for the diffusion heads) from state + one 96x96 camera, encoding included."""
+    """One chunk (batch 1, DDIM-10 for the diffusion heads) from state + one 96x96 camera, encoding included;
+    and ddpm_head as the FetchPush-v4-pixels config builds it (two 64x64 cameras)."""
     rows = []
 
     def add(name, policy, ms, encode_ms=None, note=""):
@@ -112,6 +113,14 @@ def image_rows(calls: int, warmup: int) -> list[dict]:
         with torch.inference_mode():
             enc_ms = median_ms(lambda e=encoder: e(frames), calls * 2, warmup)
         add(f"ddpm_head {backbone} + MLP, DDIM-10, 1 camera 96x96", ours, chunk_ms(ours, calls, warmup, batch), enc_ms)
+    # configs/FetchPush-v4-pixels.json: two 64x64 views, a 16x16 keypoint map (one stride-2 convolution fewer)
+    push = make_ours(cameras=2, size=64, vision_backbone="fast_cnn", fast_cnn_channels=(32, 32, 64), n_action_steps=1)
+    push_batch = obs_batch(2, cameras=2, size=64)
+    encoder = push.inference_model.encoder.rgb_encoders[0]
+    with torch.inference_mode():
+        enc_ms = median_ms(lambda: encoder(push_batch[IMAGE_KEY][0]), calls * 2, warmup)
+    add("ddpm_head fast_cnn (32,32,64) + MLP, DDIM-10, 2 cameras 64x64", push,
+        chunk_ms(push, calls, warmup, push_batch), enc_ms, "the FetchPush-v4-pixels config's encoder")  # fmt: skip
     same = dict(horizon=16, n_obs_steps=2, n_action_steps=8, down_dims=(64, 128, 256), noise_scheduler_type="DDIM",
                 num_inference_steps=10, pretrained_backbone_weights=None, use_group_norm=True)  # fmt: skip
     ours = make_ours(cameras=1, vision_backbone="fast_cnn", denoiser_type="unet", **same)
@@ -319,7 +328,7 @@ def main(argv=None) -> int:
         )
         print(f"{name:<60} chunk {ms:8.2f} ms   {regression[-1]['params'] / 1e6:7.2f} M params", flush=True)
 
-    print("with images (state + one 96x96 camera, encoding included):")
+    print("with images (state + camera frames, encoding included):")
     with_images = image_rows(calls, warmup)
     print("image encoders, training cost (whole policy step, no data loading) and inference cost:")
     encoder_costs = encoder_training_costs(2 if args.quick else 3)

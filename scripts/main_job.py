@@ -31,7 +31,7 @@ BIN = Path(sys.executable).parent
 TASKS = sorted(p.stem for p in (ROOT / "configs").glob("*.json"))
 DEFAULT_TASK = "PointMaze_Ring-v3"
 # Demonstrations each config was tuned with (successful expert episodes; README's table).
-DEMOS = {"FetchPush-v4": 200, "FetchPickAndPlace-v4": 200, "FetchPush-v4-pixels": 400, "FetchReach-v4-pixels": 300}
+DEMOS = {"FetchPush-v4": 200, "FetchPickAndPlace-v4": 200, "FetchPush-v4-pixels": 800, "FetchReach-v4-pixels": 300}
 # Recorder flags a config was tuned with beyond what its env observes: Reach from its cameras learns from
 # DART demonstrations (the expert arrives in ~5 of 50 steps, so clean demonstrations hold few frames that
 # show how the goal's position sets the action).
