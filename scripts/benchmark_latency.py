@@ -8,6 +8,7 @@ ratio = chunk latency / (steps × one denoiser call), which is 1 when the sample
     python scripts/benchmark_latency.py                 # writes benchmarks/latency.json and .png
     python scripts/benchmark_latency.py --quick         # fewer calls, skips LeRobot's 250M-parameter default
     python scripts/benchmark_latency.py --sampler-only  # only the sampler table below; writes nothing
+    python scripts/benchmark_latency.py --images-only --out benchmarks/latency_images.json  # only the image rows
 
 The sampler table (the default MLP head, DDIM-10, -2, -1) splits a chunk into its parts, each the median over
 --rounds rounds, chunk and call measured back to back in each round so that a loaded machine shifts both:
@@ -265,6 +266,18 @@ def n_params(policy) -> int:
     return sum(p.numel() for p in model.parameters())
 
 
+def _machine() -> dict:
+    import lerobot
+
+    return {
+        "processor": platform.processor() or platform.machine(),
+        "cpus": torch.get_num_threads(),
+        "torch": torch.__version__,
+        "lerobot": lerobot.__version__,
+        "python": platform.python_version(),
+    }
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--calls", type=int, default=50)
@@ -272,6 +285,7 @@ def main(argv=None) -> int:
     p.add_argument("--quick", action="store_true", help="10 calls; skip LeRobot diffusion's default 250M U-Net")
     p.add_argument("--sampler-only", action="store_true", help="print the sampler table only, write nothing")
     p.add_argument("--rounds", type=int, default=5, help="rounds of the sampler table (medians over them)")
+    p.add_argument("--images-only", action="store_true", help="only the image rows (one process), written to --out")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "latency.json")
     args = p.parse_args(argv)
     calls, warmup = (10, 2) if args.quick else (args.calls, args.warmup)
@@ -283,6 +297,17 @@ def main(argv=None) -> int:
             f"torch {torch.__version__}, {torch.get_num_threads()} threads, {platform.processor() or platform.machine()}"
         )
         sampler_rows(args.rounds, sampler_calls, warmup)
+        return 0
+    if args.images_only:
+        print(
+            f"torch {torch.__version__}, {torch.get_num_threads()} threads, {platform.processor() or platform.machine()}"
+        )
+        print("with images (state + camera frames, encoding included):")
+        with_images = image_rows(calls, warmup)
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"command": "python scripts/benchmark_latency.py --images-only", "machine": _machine(),
+                                        "calls": calls, "with_images": with_images}, indent=2))  # fmt: skip
+        print(f"saved {args.out}")
         return 0
     rows = []
 
@@ -360,17 +385,9 @@ def main(argv=None) -> int:
     ratios = {f"{s}-{n}": round(v["ours"] / v["lerobot"], 3) for (s, n), v in pairs.items() if len(v) == 2}
     print("latency ratio ddpm_head / lerobot diffusion at the same size:", ratios)
 
-    import lerobot
-
     result = {
         "command": "python scripts/benchmark_latency.py" + (" --quick" if args.quick else ""),
-        "machine": {
-            "processor": platform.processor() or platform.machine(),
-            "cpus": torch.get_num_threads(),
-            "torch": torch.__version__,
-            "lerobot": lerobot.__version__,
-            "python": platform.python_version(),
-        },  # fmt: skip
+        "machine": _machine(),
         "calls": calls,
         "rows": rows,
         "regression_peers": regression,
