@@ -292,16 +292,11 @@ def main(argv=None) -> int:
     torch.manual_seed(0)
     # sub-millisecond parts need more calls than a chunk of LeRobot's U-Net: 100 per round at least
     sampler_calls = max(calls, 100)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {platform.processor() or platform.machine()}")
     if args.sampler_only:
-        print(
-            f"torch {torch.__version__}, {torch.get_num_threads()} threads, {platform.processor() or platform.machine()}"
-        )
         sampler_rows(args.rounds, sampler_calls, warmup)
         return 0
     if args.images_only:
-        print(
-            f"torch {torch.__version__}, {torch.get_num_threads()} threads, {platform.processor() or platform.machine()}"
-        )
         print("with images (state + camera frames, encoding included):")
         with_images = image_rows(calls, warmup)
         args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -327,7 +322,6 @@ def main(argv=None) -> int:
               f"overhead/step {row['sampler_overhead_per_step_ms']:.3f} ms   {row['params'] / 1e6:7.2f} M params", flush=True)  # fmt: skip
 
     same = dict(horizon=16, n_obs_steps=2, n_action_steps=8, down_dims=(64, 128, 256))
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {platform.processor() or platform.machine()}")
     add("ddpm_head default (MLP)", make_ours(), "DDIM", 10, "the shipped default")
     for sched, steps in (("DDIM", 10), ("DDPM", 100)):
         ours = make_ours(denoiser_type="unet", noise_scheduler_type=sched, num_inference_steps=steps, **same)

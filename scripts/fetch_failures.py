@@ -8,7 +8,7 @@ callback, and sorts each episode into one outcome:
 * ``success``: the env reported success at some step (what `lerobot-eval` counts);
 * ``never moved the block``: the block moved less than 1 cm;
 * ``off the table``: the block fell below the table top;
-* ``moved it, missed the goal``: the block was moved, but never came within the success radius.
+* ``moved it, missed the goal``: the block was moved, and stayed on the table, but never onto the goal.
 
     MUJOCO_GL=egl python scripts/fetch_failures.py outputs/push/checkpoints/last/pretrained_model \\
         --config configs/FetchPush-v4-pixels.json --episodes 50 --out outputs/push/failures.json
@@ -25,7 +25,6 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-SUCCESS_RADIUS = 0.05  # m, gymnasium-robotics' distance_threshold for Push, Slide, PickAndPlace
 MOVED = 0.01  # m: less than this and the block was never pushed
 TABLE_TOP_Z = 0.40  # m: the block rests at z = 0.425 (its centre, 2.5 cm above the top)
 OUTCOMES = ("success", "never moved the block", "off the table", "moved it, missed the goal")
@@ -55,20 +54,14 @@ def classify(gripper: np.ndarray, block: np.ndarray, goal: np.ndarray, success: 
 
 def run(checkpoint: Path, config: Path, episodes: int, start_seed: int, batch_size: int) -> list[dict]:
     import torch
-    from benchmarking.evaluate import env_config, load_policy
-    from lerobot.envs import close_envs, make_env, make_env_pre_post_processors
+    from benchmarking.evaluate import make_evaluation
+    from lerobot.envs import close_envs
     from lerobot.scripts.lerobot_eval import rollout
-    from lerobot.utils.random_utils import set_seed
 
     torch.set_num_threads(1)
     env_fields = json.loads(config.read_text())["env"]
-    task = env_fields["task"]
-    set_seed(start_seed)  # as lerobot-eval seeds before it builds envs and policy
-    env_cfg = env_config(task, **{k: v for k, v in env_fields.items() if k not in ("type", "task")})
-    envs = make_env(env_cfg, n_envs=batch_size)
-    env = next(iter(next(iter(envs.values())).values()))
-    policy, pre, post = load_policy(checkpoint)
-    env_pre, env_post = make_env_pre_post_processors(env_cfg=env_cfg, policy_cfg=policy.config)
+    fields = {k: v for k, v in env_fields.items() if k not in ("type", "task")}
+    envs, env, policy, processors = make_evaluation(env_fields["task"], fields, checkpoint, start_seed, batch_size)
     rows = []
     for first in range(start_seed, start_seed + episodes, batch_size):
         track: list[list[tuple]] = []  # per step: per env (gripper, block, goal), from the upstream observation
@@ -78,8 +71,9 @@ def run(checkpoint: Path, config: Path, episodes: int, start_seed: int, batch_si
                           for r in vec_env.call("raw_obs")])  # fmt: skip
 
         with torch.no_grad():
-            out = rollout(env, policy, env_pre, env_post, pre, post, seeds=list(range(first, first + batch_size)),
-                          render_callback=record)  # fmt: skip
+            out = rollout(
+                env, policy, *processors, seeds=list(range(first, first + batch_size)), render_callback=record
+            )
         done = out["done"].numpy()
         success = out["success"].numpy().any(axis=1)
         for i in range(batch_size):

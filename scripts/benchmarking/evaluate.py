@@ -64,6 +64,25 @@ def ring_routes(episodes: dict, n: int) -> list[str]:
     return routes
 
 
+def make_evaluation(task: str, env_fields: dict, checkpoint: Path, start_seed: int = 1000, batch_size: int = 10,
+                    overrides: dict | None = None, episode_length: int | None = None):  # fmt: skip
+    """What `lerobot-eval` builds, in its order: `set_seed(start_seed)`, the vector env of `batch_size` envs,
+    the policy and its processors, the env's processors. Returns (envs to close, env, policy,
+    (env_preprocessor, env_postprocessor, preprocessor, postprocessor)) as `eval_policy`/`rollout` take them."""
+    from lerobot.envs import make_env, make_env_pre_post_processors
+    from lerobot.utils.random_utils import set_seed
+
+    set_seed(start_seed)
+    env_cfg = env_config(task, **env_fields)
+    if episode_length:
+        env_cfg.episode_length = episode_length
+    envs = make_env(env_cfg, n_envs=batch_size)
+    env = next(iter(next(iter(envs.values())).values()))
+    policy, pre, post = load_policy(checkpoint, overrides)
+    env_pre, env_post = make_env_pre_post_processors(env_cfg=env_cfg, policy_cfg=policy.config)
+    return envs, env, policy, (env_pre, env_post, pre, post)
+
+
 def run_evaluation(spec: dict) -> tuple[dict, dict]:
     """(result, eval_policy's info) for one evaluation spec, seeded and ordered as `lerobot-eval` does it.
 
@@ -73,20 +92,15 @@ def run_evaluation(spec: dict) -> tuple[dict, dict]:
     out, and optionally start_seed (1000, lerobot-eval's default seed), batch_size, overrides,
     episode_length, return_episode_data, env (env config fields, e.g. {"obs_type": "pixels_agent_pos"}).
     """
-    from lerobot.envs import close_envs, make_env, make_env_pre_post_processors
+    from lerobot.envs import close_envs
     from lerobot.scripts.lerobot_eval import eval_policy
-    from lerobot.utils.random_utils import set_seed
 
     torch.set_num_threads(1)
     start_seed = spec.get("start_seed", 1000)
-    set_seed(start_seed)
-    env_cfg = env_config(spec["task"], **spec.get("env", {}))
-    if spec.get("episode_length"):
-        env_cfg.episode_length = spec["episode_length"]
-    envs = make_env(env_cfg, n_envs=spec.get("batch_size", 10))
-    env = next(iter(next(iter(envs.values())).values()))
-    policy, pre, post = load_policy(Path(spec["checkpoint"]), spec.get("overrides"))
-    env_pre, env_post = make_env_pre_post_processors(env_cfg=env_cfg, policy_cfg=policy.config)
+    envs, env, policy, (env_pre, env_post, pre, post) = make_evaluation(
+        spec["task"], spec.get("env", {}), Path(spec["checkpoint"]), start_seed, spec.get("batch_size", 10),
+        spec.get("overrides"), spec.get("episode_length"),
+    )  # fmt: skip
     routes = spec["task"].startswith("PointMaze_Ring")
     n = spec["episodes"]
     with torch.no_grad():
